@@ -1,0 +1,218 @@
+"""Batched MJX manipulation environments: config, state, and the pure reset/step functions.
+
+One `Env` serves all three tasks; what differs per task (scene file, how far apart objects start,
+success and failure predicates) lives in a small `TaskSpec` in the task's own module.
+`reset` and `step` are pure, jit- and vmap-able, and `step` never auto-resets: the rollout builds
+its transition from the true next state, then resets where an episode ended.
+"""
+
+import dataclasses
+from typing import Callable, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from ddpgwb_jax.envs import iiwa
+
+OBS_DIM = 20
+ACT_DIM = 5
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Environment settings; defaults follow the paper's PyBullet tasks."""
+
+    episode_length: int = 100  # control steps before truncation
+    ctrl_substeps: int = 3  # target updates (and IK solves) per control step
+    substep_dt: float = 0.02  # seconds per control substep (3 x 0.02 s = one 0.06 s step)
+    sim_dt: float = 0.01  # physics timestep; grasps hold and stacks stand at 10 ms
+    pos_step: float = 0.008  # end-effector target change per substep for |a| = 1 (m)
+    yaw_step: float = 0.05  # yaw target change per substep for |a| = 1 (rad)
+    grip_step: float = 0.1  # gripper opening target change per substep for |a| = 1
+    max_joint_speed: float = 1.0  # rad/s, arm joint target rate limit
+    # Workspace clamp of the grasp point (between the fingertips); the reference task clamps the
+    # last link's origin to z in [0.25, 0.65], which sits about 0.23 m higher on this hand.
+    workspace_low: tuple[float, float, float] = (0.35, -0.2, 0.02)
+    workspace_high: tuple[float, float, float] = (0.75, 0.2, 0.42)
+    start_pos: tuple[float, float, float] = (0.55, 0.0, 0.37)
+    max_yaw: float = 1.6  # hand yaw target clamp (rad); the gripper is symmetric under pi
+    object_x: tuple[float, float] = (0.4, 0.7)
+    object_y: tuple[float, float] = (-0.15, 0.15)
+    object_yaw: float = float(np.pi / 4)
+    impl: str = "jax"  # MJX backend ("jax"; "warp" where mujoco_warp is installed)
+
+    @property
+    def physics_steps(self) -> int:
+        n = round(self.substep_dt / self.sim_dt)
+        if n < 1 or abs(n * self.sim_dt - self.substep_dt) > 1e-9:
+            raise ValueError(f"substep_dt {self.substep_dt} must be a multiple of sim_dt {self.sim_dt}")
+        return n
+
+
+class TaskSpec(NamedTuple):
+    """What makes a task a task."""
+
+    scene: str  # file name under assets/scenes
+    object_z: tuple[float, float]  # resting height of each object's centre
+    min_separation: float  # centre distance below which sampled objects overlap
+    success_fn: Callable[[jax.Array, jax.Array], jax.Array]  # (obj_pos [2,3], obj_xmat [2,9]) -> bool
+    failure_fn: Callable[[jax.Array, jax.Array], jax.Array]  # same args -> bool (e.g. cup tipped)
+
+
+@struct.dataclass
+class EnvState:
+    """Everything an env carries between steps (one env; vmap adds a leading axis)."""
+
+    data: mjx.Data
+    obs: jax.Array  # [20]
+    reward: jax.Array  # [] 1.0 on success else 0.0
+    terminated: jax.Array  # [] bool: success or failure (no bootstrap)
+    truncated: jax.Array  # [] bool: step limit reached (bootstrap)
+    t: jax.Array  # [] int32 control steps since reset
+    target: jax.Array  # [5] grasp-point target x, y, z, yaw, gripper opening
+    success: jax.Array  # [] bool
+    failure: jax.Array  # [] bool: cup tipped over
+    off_table: jax.Array  # [] bool: an object left the table
+
+
+def load_model(scene: str, config: EnvConfig) -> mujoco.MjModel:
+    """Loads a scene from assets/scenes and applies the config's physics timestep."""
+    path = iiwa.SCENES_DIR / scene
+    if not path.is_file():
+        raise FileNotFoundError(f"scene file not found: {path}")
+    model = mujoco.MjModel.from_xml_path(str(path))
+    model.opt.timestep = config.sim_dt
+    return model
+
+
+def physics_step(m: mjx.Model, d: mjx.Data, ctrl: jax.Array, n_steps: int) -> mjx.Data:
+    """Steps MJX physics `n_steps` times with a fixed control (inside `lax.scan`)."""
+
+    def body(d, _):
+        return mjx.step(m, d), None
+
+    d = d.replace(ctrl=ctrl)
+    d, _ = jax.lax.scan(body, d, None, length=n_steps)
+    return d
+
+
+class Env:
+    """A batched-friendly MJX env; holds only static data, its methods are pure functions.
+
+    Do not jit the methods; jit the function that calls them (jit at the top).
+    """
+
+    def __init__(self, name: str, spec: TaskSpec, config: EnvConfig | None = None):
+        self.name = name
+        self.spec = spec
+        self.config = config or EnvConfig()
+        self.mj_model = load_model(spec.scene, self.config)
+        self.ids = iiwa.robot_ids(self.mj_model)
+        self.mjx_model = mjx.put_model(self.mj_model, impl=self.config.impl)
+        self.home_qpos = iiwa.solve_home_qpos(self.mj_model, self.ids, self.config.start_pos)
+        self.obs_dim, self.act_dim = OBS_DIM, ACT_DIM
+
+    # ------------------------------------------------------------------ reset
+    def sample_object_poses(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Object xy [2, 2] and yaw [2], resampled (16 tries) until the two do not overlap."""
+        cfg = self.config
+        key_xy, key_yaw = jax.random.split(key)
+        n_tries = 16
+        lo = jnp.array([cfg.object_x[0], cfg.object_y[0]])
+        hi = jnp.array([cfg.object_x[1], cfg.object_y[1]])
+        xy = jax.random.uniform(key_xy, (n_tries + 1, 2), minval=lo, maxval=hi)
+        yaw = jax.random.uniform(key_yaw, (2,), minval=-cfg.object_yaw, maxval=cfg.object_yaw)
+        far = jnp.linalg.norm(xy[1:] - xy[0], axis=-1) >= self.spec.min_separation
+        second = xy[1 + jnp.argmax(far)]
+        return jnp.stack([xy[0], second]), yaw
+
+    def reset(self, key: jax.Array) -> EnvState:
+        """Samples a new episode. Args: key: PRNG key. Returns: the first EnvState."""
+        cfg, ids = self.config, self.ids
+        xy, yaw = self.sample_object_poses(key)
+        qpos = jnp.asarray(self.mj_model.qpos0, dtype=jnp.float32)
+        qpos = qpos.at[ids.arm_qpos].set(jnp.asarray(self.home_qpos, dtype=jnp.float32))
+        qpos = qpos.at[ids.finger_qpos].set(iiwa.FINGER_TRAVEL)
+        for i in range(2):
+            quat = jnp.stack([jnp.cos(yaw[i] / 2), 0.0, 0.0, jnp.sin(yaw[i] / 2)])
+            pose = jnp.concatenate([xy[i], jnp.array([self.spec.object_z[i]]), quat])
+            qpos = jax.lax.dynamic_update_slice(qpos, pose, (int(ids.object_qpos[i]),))
+        target = jnp.array([*cfg.start_pos, 0.0, iiwa.OPENING_MAX])
+        ctrl = jnp.concatenate([qpos[ids.arm_qpos], jnp.full((2,), iiwa.FINGER_TRAVEL)])
+        data = mjx.make_data(self.mjx_model, impl=cfg.impl)
+        data = mjx.forward(self.mjx_model, data.replace(qpos=qpos, ctrl=ctrl))
+        return self._finish(data, target, jnp.int32(0))
+
+    # ------------------------------------------------------------------- step
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        """Advances one control step (ctrl_substeps x (target update, IK, physics)).
+
+        Args:
+          state: current state (not done; callers reset finished episodes themselves).
+          action: [5] in [-1, 1]: dx, dy, dz, dyaw, dgrip.
+
+        Returns:
+          The next EnvState.
+        """
+        chex.assert_shape(action, (ACT_DIM,))
+        cfg, ids = self.config, self.ids
+        action = jnp.clip(action, -1.0, 1.0)
+        scale = jnp.array([cfg.pos_step] * 3 + [cfg.yaw_step, cfg.grip_step])
+        low = jnp.array([*cfg.workspace_low, -cfg.max_yaw, 0.0])
+        high = jnp.array([*cfg.workspace_high, cfg.max_yaw, iiwa.OPENING_MAX])
+        max_dq = cfg.max_joint_speed * cfg.substep_dt
+
+        def substep(carry, _):
+            data, target = carry
+            target = jnp.clip(target + scale * action, low, high)
+            q_des = iiwa.ik_step(self.mjx_model, data, ids, target[:3], target[3], max_dq)
+            finger = target[4] / iiwa.OPENING_MAX * iiwa.FINGER_TRAVEL
+            ctrl = jnp.concatenate([q_des, jnp.stack([finger, finger])])
+            data = physics_step(self.mjx_model, data, ctrl, cfg.physics_steps)
+            return (data, target), None
+
+        (data, target), _ = jax.lax.scan(
+            substep, (state.data, state.target), None, length=cfg.ctrl_substeps
+        )
+        return self._finish(data, target, state.t + 1)
+
+    # -------------------------------------------------------------- internals
+    def _finish(self, data: mjx.Data, target: jax.Array, t: jax.Array) -> EnvState:
+        obj_pos = data.xpos[self.ids.object_body]
+        obj_xmat = data.xmat[self.ids.object_body].reshape(2, 9)
+        success = self.spec.success_fn(obj_pos, obj_xmat)
+        failure = self.spec.failure_fn(obj_pos, obj_xmat) & ~success
+        off_table = jnp.any(
+            (jnp.abs(obj_pos[:, 0] - 0.55) > 0.6) | (jnp.abs(obj_pos[:, 1]) > 0.6)
+            | (obj_pos[:, 2] < -0.05)
+        )
+        return EnvState(
+            data=data,
+            obs=self.observe(data),
+            reward=success.astype(jnp.float32),
+            terminated=success | failure,
+            truncated=t >= self.config.episode_length,
+            t=t,
+            target=target,
+            success=success,
+            failure=failure,
+            off_table=off_table,
+        )
+
+    def observe(self, data: mjx.Data) -> jax.Array:
+        """The 20-D state observation of the paper, in its order."""
+        ids = self.ids
+        ee_pos = data.site_xpos[ids.grasp_site]
+        ee_euler = iiwa.hand_euler(data.site_xmat[ids.grasp_site])
+        opening = jnp.mean(data.qpos[ids.finger_qpos]) / iiwa.FINGER_TRAVEL * iiwa.OPENING_MAX
+        force = jnp.sum(data.sensordata[ids.pad_sensor])
+        parts = [ee_pos, ee_euler, opening[None], force[None]]
+        for i in range(2):
+            parts.append(data.xpos[ids.object_body[i]])
+            parts.append(iiwa.mat_to_euler(data.xmat[ids.object_body[i]]))
+        return jnp.concatenate(parts).astype(jnp.float32)

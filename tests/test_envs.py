@@ -1,0 +1,186 @@
+"""Env tests: jit/vmap, resting objects, MJX-vs-C parity, predicates, a physical grasp, IK."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from ddpgwb_jax.envs import OBS_DIM, TASKS, EnvConfig, iiwa, make_env, tasks
+from tests.rollouts import BATCH, HORIZON, actions, env_and_fns, place_object0
+
+TASK_NAMES = list(TASKS)
+
+
+def test_unknown_task_names_valid_ones():
+    with pytest.raises(ValueError, match="valid tasks: stacking, block_cup, cup_cup"):
+        make_env("stack")
+
+
+def test_bad_substep_ratio_is_rejected():
+    with pytest.raises(ValueError, match="multiple of sim_dt"):
+        _ = EnvConfig(sim_dt=0.015).physics_steps
+
+
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_reset_step_jit_vmap_and_objects_rest(task):
+    env, reset, rollout = env_and_fns(task)
+    keys = jax.random.split(jax.random.key(1), BATCH)
+    state = reset(keys)
+    assert state.obs.shape == (BATCH, OBS_DIM)
+    assert np.all(np.isfinite(state.obs))
+    # distinct keys give distinct object placements, all on the sampled ranges
+    obj_xy = np.asarray(state.obs[:, 8:10])
+    assert len(np.unique(obj_xy.round(5), axis=0)) == BATCH
+    assert np.all((obj_xy[:, 0] >= 0.4) & (obj_xy[:, 0] <= 0.7))
+    assert np.all(np.abs(obj_xy[:, 1]) <= 0.15)
+    start = np.asarray(state.obs)
+    zeros = np.zeros((BATCH, HORIZON, 5), np.float32)
+    for _ in range(8):  # 320 zero-action control steps = 19.2 s of simulated time
+        state, (obs, _) = rollout(state, zeros)
+    obs = np.asarray(obs[:, -1])
+    assert np.all(np.isfinite(obs))
+    assert np.all(np.asarray(state.t) == 8 * HORIZON)
+    assert np.all(np.asarray(state.truncated))  # past the 100-step limit
+    for sl in (slice(8, 11), slice(14, 17)):  # object positions stay put (< 2 mm)
+        np.testing.assert_allclose(obs[:, sl], start[:, sl], atol=2e-3)
+    np.testing.assert_allclose(obs[:, :3], start[:, :3], atol=5e-3)  # so does the hand
+
+
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_objects_rest_under_mujoco_c(task):
+    env, reset, _ = env_and_fns(task)
+    state = reset(jax.random.split(jax.random.key(2), BATCH))
+    m, d = env.mj_model, mujoco.MjData(env.mj_model)
+    d.qpos[:] = np.asarray(state.data.qpos[0])
+    d.ctrl[:] = np.asarray(state.data.ctrl[0])
+    obj = env.ids.object_body
+    mujoco.mj_forward(m, d)
+    start = d.xpos[obj].copy()
+    for _ in range(2000):  # 20 s
+        mujoco.mj_step(m, d)
+    np.testing.assert_allclose(d.xpos[obj], start, atol=2e-3)
+
+
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_mjx_matches_mujoco_c(task):
+    """A few physics steps from the same mid-motion state agree between MJX and MuJoCo C."""
+    env = make_env(task)
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[env.ids.arm_qpos] = env.home_qpos
+    d.qpos[env.ids.finger_qpos] = 0.03
+    for i, z in enumerate(env.spec.object_z):  # objects resting on the table, in contact
+        a = env.ids.object_qpos[i]
+        d.qpos[a : a + 3] = [0.45 + 0.15 * i, 0.05 - 0.1 * i, z - 0.0005]
+    d.ctrl[:7] = env.home_qpos + 0.05  # the arm accelerates towards new targets
+    d.ctrl[7:] = 0.01
+    mujoco.mj_forward(m, d)
+    dx = mjx.put_data(m, d)
+    step = jax.jit(mjx.step)
+    for _ in range(5):
+        mujoco.mj_step(m, d)
+        dx = step(env.mjx_model, dx)
+    np.testing.assert_allclose(np.asarray(dx.qpos), d.qpos, atol=2e-4)
+    np.testing.assert_allclose(np.asarray(dx.qvel), d.qvel, atol=2e-2)
+
+
+def _rot(axis_angle):
+    q = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(q, np.asarray(axis_angle[:3], float), axis_angle[3])
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, q)
+    return m
+
+
+UPRIGHT = _rot([0, 0, 1, 0.3])
+ON_SIDE = _rot([1, 0, 0, np.pi / 2])
+LEANING = _rot([0, 1, 0, 0.5])
+
+
+@pytest.mark.parametrize(
+    "fn, pos0, pos1, mat1, expected",
+    [
+        (tasks.stacking_success, [0.5, 0.0, 0.075], [0.505, 0.005, 0.025], UPRIGHT, True),
+        (tasks.stacking_success, [0.5, 0.0, 0.10], [0.5, 0.0, 0.025], UPRIGHT, False),  # held above
+        (tasks.stacking_success, [0.53, 0.0, 0.025], [0.5, 0.0, 0.025], UPRIGHT, False),  # beside
+        (tasks.block_cup_success, [0.6, 0.1, 0.031], [0.605, 0.1, 0.075], UPRIGHT, True),
+        (tasks.block_cup_success, [0.6, 0.1, 0.2], [0.6, 0.1, 0.075], UPRIGHT, False),  # above rim
+        (tasks.block_cup_success, [0.6, 0.1, 0.031], [0.6, 0.1, 0.075], LEANING, False),
+        (tasks.cup_cup_success, [0.5, 0.0, 0.081], [0.502, 0.0, 0.075], UPRIGHT, True),
+        (tasks.cup_cup_success, [0.5, 0.0, 0.17], [0.5, 0.0, 0.075], UPRIGHT, False),
+        (tasks.cup_tipped, [0.5, 0.0, 0.025], [0.6, 0.0, 0.034], ON_SIDE, True),
+        (tasks.cup_tipped, [0.5, 0.0, 0.025], [0.6, 0.0, 0.075], LEANING, False),
+        (tasks.either_cup_tipped, [0.5, 0.0, 0.075], [0.6, 0.0, 0.034], ON_SIDE, True),
+        (tasks.never, [0.5, 0.0, 0.025], [0.6, 0.0, 0.025], ON_SIDE, False),
+    ],
+)
+def test_predicates_on_placed_states(fn, pos0, pos1, mat1, expected):
+    pos = jnp.array([pos0, pos1], jnp.float32)
+    mat = jnp.array([UPRIGHT, mat1], jnp.float32)
+    assert bool(jax.jit(fn)(pos, mat)) is expected
+
+
+def test_cup_on_its_side_terminates_through_the_env():
+    env = make_env("block_cup")
+    state = jax.jit(env.reset)(jax.random.key(3))
+    a = int(env.ids.object_qpos[1])
+    quat = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(quat, np.array([1.0, 0, 0]), np.pi / 2)
+    qpos = state.data.qpos.at[a : a + 7].set(jnp.array([0.6, 0.1, 0.034, *quat]))
+    data = jax.jit(mjx.forward)(env.mjx_model, state.data.replace(qpos=qpos))
+    done = env._finish(data, state.target, state.t)
+    assert bool(done.failure) and bool(done.terminated) and not bool(done.success)
+    assert float(done.reward) == 0.0
+
+
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_close_and_lift_holds_the_object(task):
+    """Fingers close on an object between them; the arm lifts it and holds it up for 1.2 s."""
+    env, reset, rollout = env_and_fns(task)
+    state = reset(jax.random.split(jax.random.key(4), BATCH))
+    grasp_z = env.spec.object_z[0] + (0.05 if task == "cup_cup" else 0.0)
+    xyz = np.array([[0.5, -0.1, 0.0], [0.55, 0.0, 0.0], [0.6, 0.1, 0.0], [0.65, -0.05, 0.0]])
+    xyz[:, 2] = env.spec.object_z[0]
+    state = place_object0(env, state, xyz)
+    # first move over each object, then descend, close, lift
+    over = np.zeros((BATCH, HORIZON, 5), np.float32)
+    for i, (x, y, _) in enumerate(xyz):
+        d = np.array([x - 0.55, y - 0.0])
+        n = int(np.ceil(np.max(np.abs(d)) / 0.024))
+        over[i, :n, :2] = d / (0.024 * max(n, 1))
+    state, _ = rollout(state, over)
+    down = int(np.ceil((0.37 - grasp_z) / 0.024)) + 2
+    plan = actions((down, [0, 0, -1, 0, 1]), (8, [0, 0, 0, 0, -1]), (40, [0, 0, 1, 0, -1]))
+    state, _ = rollout(state, np.tile(plan, (BATCH, 1, 1)))
+    lifted_z = np.asarray(state.obs[:, 10])
+    hold = np.tile(actions((1, [0, 0, 0, 0, -1])), (BATCH, 1, 1))
+    _, (hold_obs, _) = rollout(state, hold)
+    obj_z = np.asarray(hold_obs[:, :, 10])
+    assert np.all(lifted_z > env.spec.object_z[0] + 0.3), lifted_z
+    # held for the whole 40 steps (2.4 s): never dropped more than 1 cm
+    assert np.all(obj_z > lifted_z[:, None] - 0.01), obj_z.min(axis=1)
+    assert np.all(np.asarray(hold_obs[:, :, 7]) > 1.0)  # the pads feel the grasp
+
+
+def test_ik_reaches_targets_across_the_workspace():
+    env, reset, rollout = env_and_fns("stacking")
+    state = reset(jax.random.split(jax.random.key(5), BATCH))
+    cfg = env.config
+    corners = np.array(
+        [[0.35, -0.2, 0.02], [0.75, 0.2, 0.02], [0.75, -0.2, 0.42], [0.35, 0.2, 0.42]]
+    )
+    corners[:, 2] += [0.06, 0.06, 0.0, 0.0]  # stay clear of objects on the table
+    start = np.array(cfg.start_pos)
+    acts = np.zeros((BATCH, HORIZON, 5), np.float32)
+    for i, c in enumerate(corners):
+        n = int(np.ceil(np.max(np.abs(c - start)) / 0.024))
+        acts[i, :n, :3] = (c - start) / (0.024 * n)
+        acts[i, :n, 3] = 0.5 * (-1) ** i  # also turn the hand
+    state, (obs, site) = rollout(state, acts)
+    target = np.asarray(state.target)
+    np.testing.assert_allclose(target[:, :3], corners, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(site[:, -1]), corners, atol=5e-3)
+    np.testing.assert_allclose(np.asarray(obs[:, -1, 5]), target[:, 3], atol=0.02)  # yaw
+    np.testing.assert_allclose(np.asarray(obs[:, -1, 3:5]), 0.0, atol=0.03)  # still down
