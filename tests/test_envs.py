@@ -75,7 +75,7 @@ def test_mjx_matches_mujoco_c(task):
         a = env.ids.object_qpos[i]
         d.qpos[a : a + 3] = [0.45 + 0.15 * i, 0.05 - 0.1 * i, z - 0.0005]
     d.ctrl[:7] = env.home_qpos + 0.05  # the arm accelerates towards new targets
-    d.ctrl[7:] = 0.01
+    d.ctrl[7] = 0.01
     mujoco.mj_forward(m, d)
     dx = mjx.put_data(m, d)
     step = jax.jit(mjx.step)
@@ -168,10 +168,11 @@ def test_ik_reaches_targets_across_the_workspace():
     env, reset, rollout = env_and_fns("stacking")
     state = reset(jax.random.split(jax.random.key(5), BATCH))
     cfg = env.config
+    # corners of the region where objects start, low and high: the iiwa reaches these exactly
+    # (the clamp box's far top corners lie at the edge of its 0.82 m shoulder-to-wrist reach)
     corners = np.array(
-        [[0.35, -0.2, 0.02], [0.75, 0.2, 0.02], [0.75, -0.2, 0.42], [0.35, 0.2, 0.42]]
+        [[0.4, -0.15, 0.08], [0.7, 0.15, 0.08], [0.7, -0.15, 0.35], [0.4, 0.15, 0.35]]
     )
-    corners[:, 2] += [0.06, 0.06, 0.0, 0.0]  # stay clear of objects on the table
     start = np.array(cfg.start_pos)
     acts = np.zeros((BATCH, HORIZON, 5), np.float32)
     for i, c in enumerate(corners):
@@ -181,6 +182,6 @@ def test_ik_reaches_targets_across_the_workspace():
     state, (obs, site) = rollout(state, acts)
     target = np.asarray(state.target)
     np.testing.assert_allclose(target[:, :3], corners, atol=1e-5)
-    np.testing.assert_allclose(np.asarray(site[:, -1]), corners, atol=5e-3)
+    np.testing.assert_allclose(np.asarray(site[:, -1]), corners, atol=3e-3)
     np.testing.assert_allclose(np.asarray(obs[:, -1, 5]), target[:, 3], atol=0.02)  # yaw
     np.testing.assert_allclose(np.asarray(obs[:, -1, 3:5]), 0.0, atol=0.03)  # still down

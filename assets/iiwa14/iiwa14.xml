@@ -98,9 +98,13 @@
     <position name="joint5" joint="joint5" class="iiwa_wrist" ctrlrange="-2.967 2.967"/>
     <position name="joint6" joint="joint6" class="iiwa_wrist" ctrlrange="-2.094 2.094"/>
     <position name="joint7" joint="joint7" class="iiwa_wrist" ctrlrange="-3.054 3.054"/>
-    <position name="finger_left" joint="finger_left" class="gripper"/>
-    <position name="finger_right" joint="finger_right" class="gripper"/>
+    <position name="gripper" joint="finger_left" class="gripper"/>
   </actuator>
+
+  <!-- The two fingers are coupled like a parallel-jaw linkage, so they close symmetrically. -->
+  <equality>
+    <joint joint1="finger_right" joint2="finger_left" polycoef="0 1 0 0 0" solref="0.005 1"/>
+  </equality>
 
   <sensor>
     <touch name="pad_left" site="pad_left"/>

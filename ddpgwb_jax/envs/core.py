@@ -38,7 +38,7 @@ class EnvConfig:
     # Workspace clamp of the grasp point (between the fingertips); the reference task clamps the
     # last link's origin to z in [0.25, 0.65], which sits about 0.23 m higher on this hand.
     workspace_low: tuple[float, float, float] = (0.35, -0.2, 0.02)
-    workspace_high: tuple[float, float, float] = (0.75, 0.2, 0.42)
+    workspace_high: tuple[float, float, float] = (0.75, 0.2, 0.40)
     start_pos: tuple[float, float, float] = (0.55, 0.0, 0.37)
     max_yaw: float = 1.6  # hand yaw target clamp (rad); the gripper is symmetric under pi
     object_x: tuple[float, float] = (0.4, 0.7)
@@ -143,7 +143,7 @@ class Env:
             pose = jnp.concatenate([xy[i], jnp.array([self.spec.object_z[i]]), quat])
             qpos = jax.lax.dynamic_update_slice(qpos, pose, (int(ids.object_qpos[i]),))
         target = jnp.array([*cfg.start_pos, 0.0, iiwa.OPENING_MAX])
-        ctrl = jnp.concatenate([qpos[ids.arm_qpos], jnp.full((2,), iiwa.FINGER_TRAVEL)])
+        ctrl = jnp.concatenate([qpos[ids.arm_qpos], jnp.full((1,), iiwa.FINGER_TRAVEL)])
         data = mjx.make_data(self.mjx_model, impl=cfg.impl)
         data = mjx.forward(self.mjx_model, data.replace(qpos=qpos, ctrl=ctrl))
         return self._finish(data, target, jnp.int32(0))
@@ -172,7 +172,7 @@ class Env:
             target = jnp.clip(target + scale * action, low, high)
             q_des = iiwa.ik_step(self.mjx_model, data, ids, target[:3], target[3], max_dq)
             finger = target[4] / iiwa.OPENING_MAX * iiwa.FINGER_TRAVEL
-            ctrl = jnp.concatenate([q_des, jnp.stack([finger, finger])])
+            ctrl = jnp.concatenate([q_des, finger[None]])
             data = physics_step(self.mjx_model, data, ctrl, cfg.physics_steps)
             return (data, target), None
 

@@ -101,8 +101,8 @@ def ik_step(
     target_pos: jax.Array,
     target_yaw: jax.Array,
     max_dq: float,
-    damping: float = 0.05,
-    null_gain: float = 0.1,
+    damping: float = 0.02,
+    null_gain: float = 0.02,
 ) -> jax.Array:
     """One damped-least-squares IK step from the arm's current joints towards a grasp pose.
 
