@@ -5,7 +5,6 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
 from ddpgwb_jax.envs import Env, make_env
 
@@ -38,10 +37,9 @@ def place_object0(env: Env, state, xyz) -> object:
     pose0 = jnp.concatenate([jnp.asarray(xyz), jnp.tile(jnp.array([1.0, 0, 0, 0]), (n, 1))], 1)
     far = jnp.tile(jnp.array([0.42, 0.15, env.spec.object_z[1]]), (n, 1))
     qpos = state.data.qpos.at[:, a0 : a0 + 7].set(pose0).at[:, a1 : a1 + 3].set(far)
-    data = jax.jit(jax.vmap(mjx.forward, in_axes=(None, 0)))(
-        env.mjx_model, state.data.replace(qpos=qpos)
-    )
-    return state.replace(data=data)
+    # No forward pass needed: the next env step recomputes kinematics and contacts from qpos
+    # before it integrates (the arm's own pose, which IK reads first, is unchanged).
+    return state.replace(data=state.data.replace(qpos=qpos))
 
 
 def actions(*segments) -> np.ndarray:

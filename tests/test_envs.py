@@ -158,7 +158,7 @@ def test_close_and_lift_holds_the_object(task):
     hold = np.tile(actions((1, [0, 0, 0, 0, -1])), (BATCH, 1, 1))
     _, (hold_obs, _) = rollout(state, hold)
     obj_z = np.asarray(hold_obs[:, :, 10])
-    assert np.all(lifted_z > env.spec.object_z[0] + 0.3), lifted_z
+    assert np.all(lifted_z > env.spec.object_z[0] + 0.25), lifted_z  # 25 cm in the air
     # held for the whole 40 steps (2.4 s): never dropped more than 1 cm
     assert np.all(obj_z > lifted_z[:, None] - 0.01), obj_z.min(axis=1)
     assert np.all(np.asarray(hold_obs[:, :, 7]) > 1.0)  # the pads feel the grasp

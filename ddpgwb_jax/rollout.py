@@ -1,0 +1,104 @@
+"""A short batched rollout of a task with random actions, printed as a table.
+
+  python -m ddpgwb_jax.rollout task=stacking num_envs=4 steps=100 seed=0
+
+Shows that a task's env builds, compiles and steps, and what happened to the hand and objects.
+"""
+
+from ddpgwb_jax import _xla
+
+_xla.configure()
+
+import dataclasses  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ddpgwb_jax.envs import TASKS, make_env  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class RolloutConfig:
+    """Settings of the demo rollout."""
+
+    task: str = "stacking"  # one of the registered tasks
+    num_envs: int = 4  # envs stepped in parallel (vmap)
+    steps: int = 100  # control steps (0.06 s each)
+    seed: int = 0  # PRNG seed for resets and actions
+
+
+def parse_args(argv: list[str]) -> RolloutConfig:
+    """Parses `key=value` arguments against RolloutConfig; raises ValueError naming valid ones."""
+    fields = {f.name: f for f in dataclasses.fields(RolloutConfig)}
+    values = {}
+    for arg in argv:
+        key, sep, raw = arg.partition("=")
+        if not sep:
+            raise ValueError(f"expected key=value, got {arg!r}; valid keys: {', '.join(fields)}")
+        if key not in fields:
+            raise ValueError(f"unknown key {key!r}; valid keys: {', '.join(fields)}")
+        kind = type(getattr(RolloutConfig(), key))
+        try:
+            values[key] = kind(raw)
+        except ValueError:
+            raise ValueError(f"bad value {raw!r} for {key}: expected {kind.__name__}") from None
+    cfg = RolloutConfig(**values)
+    if cfg.task not in TASKS:
+        raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASKS)}")
+    if cfg.num_envs < 1 or cfg.steps < 1:
+        raise ValueError("num_envs and steps must be positive integers")
+    return cfg
+
+
+def run(cfg: RolloutConfig) -> dict:
+    """Runs the rollout on device; returns host arrays of the first and last observations."""
+    env = make_env(cfg.task)
+
+    def rollout(key):
+        key_reset, key_act = jax.random.split(key)
+        state0 = jax.vmap(env.reset)(jax.random.split(key_reset, cfg.num_envs))
+        acts = jax.random.uniform(key_act, (cfg.steps, cfg.num_envs, 5), minval=-1, maxval=1)
+
+        def body(s, a):
+            s = jax.vmap(env.step)(s, a)
+            return s, s.terminated | s.truncated
+
+        state, done = jax.lax.scan(body, state0, acts)
+        return state0.obs, state.obs, state.success, state.failure, done.any(axis=0)
+
+    fn = jax.jit(rollout)
+    t0 = time.perf_counter()
+    compiled = fn.lower(jax.random.key(cfg.seed)).compile()
+    t1 = time.perf_counter()
+    out = jax.block_until_ready(compiled(jax.random.key(cfg.seed)))
+    t2 = time.perf_counter()
+    first, last, success, failure, ended = map(np.asarray, out)
+    return dict(first=first, last=last, success=success, failure=failure, ended=ended,
+                compile_s=t1 - t0, run_s=t2 - t1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point."""
+    try:
+        cfg = parse_args(sys.argv[1:] if argv is None else argv)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    r = run(cfg)
+    n = cfg.num_envs * cfg.steps
+    print(f"{cfg.task}: {cfg.num_envs} envs x {cfg.steps} steps of random actions on "
+          f"{jax.devices()[0].platform}; compile {r['compile_s']:.1f} s, "
+          f"{n / r['run_s']:,.0f} env-steps/s")
+    print("env | hand xyz start -> end | object0 moved (m) | object1 moved (m) | ended | success")
+    for i in range(cfg.num_envs):
+        f, l = r["first"][i], r["last"][i]
+        moved = [np.linalg.norm(l[s] - f[s]) for s in (slice(8, 11), slice(14, 17))]
+        print(f"{i:3d} | {np.round(f[:3], 3)} -> {np.round(l[:3], 3)} | {moved[0]:.3f} | "
+              f"{moved[1]:.3f} | {bool(r['ended'][i])} | {bool(r['success'][i])}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
