@@ -1,0 +1,114 @@
+"""Evaluate a policy on a task, on device, and print a table.
+
+  python -m ddpgwb_jax.evaluate task=cup_cup policy=base1 episodes=1000 seed=0
+  python -m ddpgwb_jax.evaluate task=all policy=all episodes=1000 out=results/base_controllers.json
+
+`task` and `policy` take a name or `all`; policies are the base controllers (default, base0,
+base1). With `out=` the figures are written as JSON with the card, date and command.
+"""
+
+from ddpgwb_jax import _xla
+
+_xla.configure()
+
+import dataclasses  # noqa: E402
+import datetime  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import jax  # noqa: E402
+
+from ddpgwb_jax.controllers import CONTROLLERS, VARIANTS, template_action  # noqa: E402
+from ddpgwb_jax.envs import TASKS, make_env  # noqa: E402
+from ddpgwb_jax.evaluation import evaluate, summarize  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluateConfig:
+    """Settings of an evaluation run."""
+
+    task: str = "stacking"  # a task name, or "all"
+    policy: str = "default"  # a base controller (default, base0, base1), or "all"
+    episodes: int = 1000  # episodes per (task, policy)
+    seed: int = 0  # PRNG seed of the initial states
+    episode_length: int = 100  # step limit per episode
+    out: str = ""  # JSON file to write; empty: print only
+
+
+def parse_args(argv: list[str]) -> EvaluateConfig:
+    """Parses `key=value` arguments; raises ValueError with the valid choices."""
+    fields = {f.name for f in dataclasses.fields(EvaluateConfig)}
+    defaults = EvaluateConfig()
+    values = {}
+    for arg in argv:
+        key, sep, raw = arg.partition("=")
+        if not sep or key not in fields:
+            raise ValueError(f"unknown argument {arg!r}; valid keys: {', '.join(sorted(fields))}")
+        kind = type(getattr(defaults, key))
+        try:
+            values[key] = kind(raw)
+        except ValueError:
+            raise ValueError(f"bad value {raw!r} for {key}: expected {kind.__name__}") from None
+    cfg = EvaluateConfig(**values)
+    if cfg.task != "all" and cfg.task not in TASKS:
+        raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASKS)}, all")
+    if cfg.policy != "all" and cfg.policy not in VARIANTS:
+        raise ValueError(f"unknown policy {cfg.policy!r}; valid policies: {', '.join(VARIANTS)}, all")
+    if cfg.episodes < 1 or cfg.episode_length < 1:
+        raise ValueError("episodes and episode_length must be positive")
+    if cfg.out and not Path(cfg.out).parent.is_dir():
+        raise ValueError(f"output folder does not exist: {Path(cfg.out).parent}")
+    return cfg
+
+
+def evaluate_controllers(task: str, variants, cfg: EvaluateConfig) -> dict:
+    """Evaluates base-controller variants of one task with a single compiled program."""
+    from ddpgwb_jax.envs import EnvConfig
+
+    env = make_env(task, EnvConfig(episode_length=cfg.episode_length))
+
+    def run(params, key):  # controller numbers are traced, so all variants share one compile
+        return evaluate(lambda obs: template_action(obs, params), env, key, cfg.episodes)
+
+    fn = jax.jit(run)
+    out = {}
+    for v in variants:
+        t0 = time.perf_counter()
+        metrics = jax.block_until_ready(fn(CONTROLLERS[task][v], jax.random.key(cfg.seed)))
+        out[v] = {**summarize(metrics), "wall_s": round(time.perf_counter() - t0, 2)}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point."""
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        cfg = parse_args(argv)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    tasks = list(TASKS) if cfg.task == "all" else [cfg.task]
+    variants = list(VARIANTS) if cfg.policy == "all" else [cfg.policy]
+    dev = jax.devices()[0]
+    print(f"{cfg.episodes} episodes each on {getattr(dev, 'device_kind', dev.platform)}")
+    print("| task | policy | success | mean steps (successes) | misbehaviour | wall s |")
+    print("|---|---|---|---|---|---|")
+    results = {}
+    for task in tasks:
+        results[task] = evaluate_controllers(task, variants, cfg)
+        for v, r in results[task].items():
+            print(f"| {task} | {v} | {r['success_rate']:.2%} | {r['mean_steps']:.1f} | "
+                  f"{r['misbehaviour_rate']:.2%} | {r['wall_s']} |", flush=True)
+    if cfg.out:
+        doc = {"card": getattr(dev, "device_kind", dev.platform),
+               "date": datetime.date.today().isoformat(),
+               "command": "python -m ddpgwb_jax.evaluate " + " ".join(argv), "tasks": results}
+        Path(cfg.out).write_text(json.dumps(doc, indent=2) + "\n")
+        print(f"wrote {cfg.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
