@@ -33,7 +33,8 @@ class EvaluateConfig:
     policy: str = "default"  # a base controller (default, base0, base1), or "all"
     episodes: int = 1000  # episodes per (task, policy)
     seed: int = 0  # PRNG seed of the initial states
-    episode_length: int = 100  # step limit per episode
+    episode_length: int = 100  # step limit of the default controller's episodes
+    ensemble_length: int = 140  # step limit of base0 / base1 (the paper's ensemble experiment)
     out: str = ""  # JSON file to write; empty: print only
 
 
@@ -56,8 +57,8 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
         raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASKS)}, all")
     if cfg.policy != "all" and cfg.policy not in VARIANTS:
         raise ValueError(f"unknown policy {cfg.policy!r}; valid policies: {', '.join(VARIANTS)}, all")
-    if cfg.episodes < 1 or cfg.episode_length < 1:
-        raise ValueError("episodes and episode_length must be positive")
+    if min(cfg.episodes, cfg.episode_length, cfg.ensemble_length) < 1:
+        raise ValueError("episodes, episode_length and ensemble_length must be positive")
     if cfg.out and not Path(cfg.out).parent.is_dir():
         raise ValueError(f"output folder does not exist: {Path(cfg.out).parent}")
     return cfg
@@ -67,17 +68,21 @@ def evaluate_controllers(task: str, variants, cfg: EvaluateConfig) -> dict:
     """Evaluates base-controller variants of one task with a single compiled program."""
     from ddpgwb_jax.envs import EnvConfig
 
-    env = make_env(task, EnvConfig(episode_length=cfg.episode_length))
+    horizon = max(cfg.episode_length, cfg.ensemble_length)
+    env = make_env(task, EnvConfig(episode_length=horizon))
 
-    def run(params, key):  # controller numbers are traced, so all variants share one compile
-        return evaluate(lambda obs: template_action(obs, params), env, key, cfg.episodes)
+    def run(params, key, limit):  # numbers and limit are traced: all variants share one compile
+        policy = lambda obs: template_action(obs, params)  # noqa: E731
+        return evaluate(policy, env, key, cfg.episodes, step_limit=limit)
 
     fn = jax.jit(run)
     out = {}
     for v in variants:
+        limit = cfg.episode_length if v == "default" else cfg.ensemble_length
         t0 = time.perf_counter()
-        metrics = jax.block_until_ready(fn(CONTROLLERS[task][v], jax.random.key(cfg.seed)))
-        out[v] = {**summarize(metrics), "wall_s": round(time.perf_counter() - t0, 2)}
+        metrics = jax.block_until_ready(fn(CONTROLLERS[task][v], jax.random.key(cfg.seed), limit))
+        out[v] = {**summarize(metrics), "episode_length": limit,
+                  "wall_s": round(time.perf_counter() - t0, 2)}
     return out
 
 
@@ -93,13 +98,13 @@ def main(argv: list[str] | None = None) -> int:
     variants = list(VARIANTS) if cfg.policy == "all" else [cfg.policy]
     dev = jax.devices()[0]
     print(f"{cfg.episodes} episodes each on {getattr(dev, 'device_kind', dev.platform)}")
-    print("| task | policy | success | mean steps (successes) | misbehaviour | wall s |")
-    print("|---|---|---|---|---|---|")
+    print("| task | policy | step limit | success | mean steps (successes) | misbehaviour | wall s |")
+    print("|---|---|---|---|---|---|---|")
     results = {}
     for task in tasks:
         results[task] = evaluate_controllers(task, variants, cfg)
         for v, r in results[task].items():
-            print(f"| {task} | {v} | {r['success_rate']:.2%} | {r['mean_steps']:.1f} | "
+            print(f"| {task} | {v} | {r['episode_length']} | {r['success_rate']:.2%} | {r['mean_steps']:.1f} | "
                   f"{r['misbehaviour_rate']:.2%} | {r['wall_s']} |", flush=True)
     if cfg.out:
         doc = {"card": getattr(dev, "device_kind", dev.platform),

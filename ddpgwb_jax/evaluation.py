@@ -37,6 +37,7 @@ def evaluate(
     key: jax.Array,
     num_episodes: int,
     max_steps: int | None = None,
+    step_limit: jax.Array | int | None = None,
 ) -> EvalMetrics:
     """Runs `num_episodes` episodes of `policy` in `env`, all at once; pure and jit-able.
 
@@ -48,12 +49,15 @@ def evaluate(
       env: an env with `reset(key)`, `step(state, action)` and `config.episode_length`.
       key: PRNG key for the episodes' initial states.
       num_episodes: episodes to run (static).
-      max_steps: scan length; defaults to the env's episode length.
+      max_steps: scan length (static); defaults to the env's episode length.
+      step_limit: episodes also end after this many steps; may be traced, so runs with
+        different limits up to `max_steps` share one compile. Defaults to `max_steps`.
 
     Returns:
       EvalMetrics with a leading [num_episodes] axis.
     """
     horizon = max_steps or env.config.episode_length
+    step_limit = horizon if step_limit is None else step_limit
     state = jax.vmap(env.reset)(jax.random.split(key, num_episodes))
     bad = jnp.zeros(num_episodes, bool)
     init = (state, jnp.zeros(num_episodes, bool), bad, bad, jnp.zeros(num_episodes, jnp.int32),
@@ -67,7 +71,7 @@ def evaluate(
         steps = steps + live.astype(jnp.int32)
         misbehaved = misbehaved | (live & (state.failure | state.off_table))
         success = success | (live & state.success)
-        done = done | state.terminated | state.truncated
+        done = done | state.terminated | state.truncated | (steps >= step_limit)
         return (state, done, success, misbehaved, steps, ret), None
 
     (_, _, success, misbehaved, steps, ret), _ = jax.lax.scan(body, init, None, length=horizon)

@@ -21,10 +21,10 @@ _DEFAULT = {
     "stacking": TemplateParams(grasp_dz=0.0, hover_dz=0.10, carry_z=0.10, release_dz=0.055),
     # cube carried at 0.25 (bottom clear of the 15 cm rim), released with its bottom above it
     "block_cup": TemplateParams(grasp_dz=0.0, hover_dz=0.10, carry_z=0.25, release_dz=0.115,
-                                place_tol=0.01),
+                                place_tol=0.01, release_tol=0.005),
     # green cup held near its rim, carried at 0.27, released just above the blue cup's rim
     "cup_cup": TemplateParams(grasp_dz=0.05, hover_dz=0.08, carry_z=0.27, release_dz=0.16,
-                              place_tol=0.01),
+                              place_tol=0.01, release_tol=0.003),
 }
 
 VARIANTS = ("default", "base0", "base1")
@@ -33,10 +33,11 @@ VARIANTS = ("default", "base0", "base1")
 def _variant(params: TemplateParams, variant: str) -> TemplateParams:
     if variant == "base0":  # fast but less accurate
         return params._replace(kp_pos=10.0, kp_yaw=4.0, align_tol=2 * params.align_tol,
-                               place_tol=1.5 * params.place_tol, lift_first=0.0)
+                               place_tol=1.5 * params.place_tol,
+                               release_tol=2 * params.release_tol, lift_first=0.0)
     if variant == "base1":  # accurate but slow
-        return params._replace(kp_pos=3.5, align_tol=0.5 * params.align_tol,
-                               place_tol=0.5 * params.place_tol, lift_first=1.0)
+        return params._replace(align_tol=0.5 * params.align_tol, place_tol=0.5 * params.place_tol,
+                               release_tol=0.5 * params.release_tol, lift_first=1.0)
     return params
 
 

@@ -32,6 +32,7 @@ class TemplateParams(NamedTuple):
     release_dz: float  # object 0 centre above object 1 centre at which to let go
     align_tol: float = 0.01  # xy error (m) under which the hand descends onto object 0
     place_tol: float = 0.02  # xy error (m) of object 0 over object 1 under which it descends
+    release_tol: float = 0.02  # xy error (m) of object 0 over object 1 under which it lets go
     kp_pos: float = 5.0  # position gain
     kp_yaw: float = 2.0  # yaw gain
     lift_first: float = 0.0  # 1: lift to carry height before moving across (slow, careful)
@@ -75,7 +76,8 @@ def template_action(obs: jax.Array, params: TemplateParams) -> jax.Array:
     low = obj0[2] < p.carry_z - 0.02
     move_xy = jnp.where((p.lift_first > 0.5) & low & ~over, 0.0, 1.0)
     carry_delta = jnp.concatenate([move_xy * place_err_xy, (carry_obj_z - obj0[2])[None]])
-    release = over & (obj0[2] < release_z + 0.01)
+    aimed = jnp.linalg.norm(place_err_xy) < p.release_tol
+    release = over & aimed & (obj0[2] < release_z + 0.01)
     carry_grip = jnp.where(release, 1.0, -1.0)
 
     delta = jnp.where(held, carry_delta, reach_goal - ee)
