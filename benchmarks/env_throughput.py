@@ -163,11 +163,12 @@ def main() -> None:
     (ROOT / "results").mkdir(exist_ok=True)
     if args.part == "gpu":
         out = {"card": card_name(), **meta(command), "tasks": {}}
-        print("| task | " + " | ".join(f"MJX {n}" for n in NUM_ENVS) + " | MuJoCo C all cores |")
-        print("|---" * (len(NUM_ENVS) + 2) + "|")
+        sizes = [int(n) for n in args.num_envs.split(",")]
+        print("| task | " + " | ".join(f"MJX {n}" for n in sizes) + " | MuJoCo C all cores |")
+        print("|---" * (len(sizes) + 2) + "|")
         for task in tasks:
             row = {}
-            for n in map(int, args.num_envs.split(",")):
+            for n in sizes:
                 row[n] = mjx_steps_per_s(task, n, horizon=200 if n == 1 else 50)
                 print(f"  {task} MJX {n}: {row[n]:,.0f} env-steps/s", flush=True)
             c_all = mujoco_c_steps_per_s(task, os.cpu_count(), 4 * os.cpu_count(), 200)
