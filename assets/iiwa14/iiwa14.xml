@@ -27,7 +27,9 @@
         <geom contype="2" conaffinity="1" friction="1.5 0.01 0.001" condim="3" rgba="0.1 0.1 0.1 1"
               solref="0.01 1" solimp="0.95 0.99 0.001"/>
       </default>
-      <joint type="slide" damping="5" armature="0.01" limited="true" range="0 0.045"/>
+      <!-- Damping caps the closing speed near 0.2 m/s (12 N / 60), so pads cannot tunnel
+           through a 3 mm cup wall within one 10 ms physics step. -->
+      <joint type="slide" damping="60" armature="0.01" limited="true" range="0 0.045"/>
       <!-- Weak fingers (force limit 2.5 in the reference task, scaled for this hand). -->
       <position kp="300" kv="10" ctrllimited="true" ctrlrange="0 0.045" forcelimited="true"
                 forcerange="-12 12"/>
