@@ -8,10 +8,10 @@
       <freejoint name="object0"/>
       <geom name="green_cube" class="object" size="0.025 0.025 0.025" mass="0.1" rgba="0.1 0.8 0.2 1"/>
     </body>
-    <!-- Cup: 4 mm walls round a 6 cm opening, 6 mm bottom; body origin at its centre. -->
+    <!-- Cup: 4 mm walls round a 6 cm opening, 15 mm bottom (thick enough that a dropped cube cannot pass into it in one 10 ms step); body origin at its centre. -->
     <body name="object1" pos="0.6 -0.1 0.075">
       <freejoint name="object1"/>
-      <geom name="blue_cup_bottom" class="object" size="0.03 0.03 0.003" pos="0 0 -0.072" mass="0.03" rgba="0.15 0.3 0.9 1"/>
+      <geom name="blue_cup_bottom" class="object" size="0.03 0.03 0.0075" pos="0 0 -0.0675" mass="0.06" rgba="0.15 0.3 0.9 1"/>
       <geom name="blue_cup_px" class="object" size="0.002 0.034 0.075" pos="0.032 0 0" mass="0.02" rgba="0.15 0.3 0.9 1"/>
       <geom name="blue_cup_nx" class="object" size="0.002 0.034 0.075" pos="-0.032 0 0" mass="0.02" rgba="0.15 0.3 0.9 1"/>
       <geom name="blue_cup_py" class="object" size="0.03 0.002 0.075" pos="0 0.032 0" mass="0.02" rgba="0.15 0.3 0.9 1"/>

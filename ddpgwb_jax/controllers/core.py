@@ -5,8 +5,8 @@ keeps no phase memory: the phase is read off the observation (finger force, open
 
 Template (SPEC §2): steer towards a desired pose with a = tanh(Kp (p_desired - p_current)),
 Kp 5 for position and 2 for yaw; close the grip once low enough around the object; once the pads
-feel the object (finger force), carry it over the target at a carry height, descend when within an
-xy tolerance, and open at the release height.
+feel the object (finger force), carry it over the target at a carry height, turned square to the
+target, descend when within an xy tolerance, and open at the release height.
 """
 
 from typing import NamedTuple
@@ -16,7 +16,7 @@ import jax.numpy as jnp
 
 # Slices of the 20-D state observation (SPEC §1 order).
 EE_POS, EE_YAW, OPENING, FORCE = slice(0, 3), 5, 6, 7
-OBJ0_POS, OBJ0_YAW, OBJ1_POS = slice(8, 11), 13, slice(14, 17)
+OBJ0_POS, OBJ0_YAW, OBJ1_POS, OBJ1_YAW = slice(8, 11), 13, slice(14, 17), 19
 
 
 class TemplateParams(NamedTuple):
@@ -30,6 +30,7 @@ class TemplateParams(NamedTuple):
     hover_dz: float  # grasp point above the grasp height while aligning over object 0
     carry_z: float  # object 0 centre height while carrying
     release_dz: float  # object 0 centre above object 1 centre at which to let go
+    rest_z: float = 0.025  # object 0 centre height when resting on the table
     align_tol: float = 0.01  # xy error (m) under which the hand descends onto object 0
     place_tol: float = 0.02  # xy error (m) of object 0 over object 1 under which it descends
     release_tol: float = 0.02  # xy error (m) of object 0 over object 1 under which it lets go
@@ -56,7 +57,11 @@ def template_action(obs: jax.Array, params: TemplateParams) -> jax.Array:
     """
     p = params
     ee, obj0, obj1 = obs[EE_POS], obs[OBJ0_POS], obs[OBJ1_POS]
-    held = (obs[FORCE] > p.hold_force) & (obs[OPENING] > 0.02)
+    # Held: the pads feel it, or it hangs between the fingers off the table (the touch reading
+    # dips while a held object swings, and letting go then would drop it mid-carry).
+    in_hand = jnp.linalg.norm(obj0 + jnp.array([0.0, 0.0, p.grasp_dz]) - ee) < 0.02
+    lifted = obj0[2] > p.rest_z + 0.01
+    held = ((obs[FORCE] > p.hold_force) | (in_hand & lifted)) & (obs[OPENING] > 0.02)
 
     # REACH: over object 0, yaw to its faces, descend once aligned, close once at grasp height.
     grasp_z = obj0[2] + p.grasp_dz
@@ -82,5 +87,7 @@ def template_action(obs: jax.Array, params: TemplateParams) -> jax.Array:
 
     delta = jnp.where(held, carry_delta, reach_goal - ee)
     grip = jnp.where(held, carry_grip, reach_grip)
-    yaw_a = jnp.where(held, 0.0, jnp.tanh(p.kp_yaw * yaw_err))
+    # while carrying, turn the held object square to the target (square objects, square cups)
+    carry_yaw_err = wrap_quarter_turn(obs[OBJ1_YAW] - obs[OBJ0_YAW])
+    yaw_a = jnp.tanh(p.kp_yaw * jnp.where(held, carry_yaw_err, yaw_err))
     return jnp.concatenate([jnp.tanh(p.kp_pos * delta), yaw_a[None], grip[None]])

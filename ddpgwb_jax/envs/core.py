@@ -133,8 +133,19 @@ class Env:
 
     def reset(self, key: jax.Array) -> EnvState:
         """Samples a new episode. Args: key: PRNG key. Returns: the first EnvState."""
+        return self.reset_to(*self.sample_object_poses(key))
+
+    def reset_to(self, xy: jax.Array, yaw: jax.Array) -> EnvState:
+        """Starts an episode with the objects at given poses (tests, demos, fixed starts).
+
+        Args:
+          xy: [2, 2] object centre x, y.
+          yaw: [2] object yaw.
+
+        Returns:
+          The first EnvState: arm at home, gripper open, objects resting on the table.
+        """
         cfg, ids = self.config, self.ids
-        xy, yaw = self.sample_object_poses(key)
         qpos = jnp.asarray(self.mj_model.qpos0, dtype=jnp.float32)
         qpos = qpos.at[ids.arm_qpos].set(jnp.asarray(self.home_qpos, dtype=jnp.float32))
         qpos = qpos.at[ids.finger_qpos].set(iiwa.FINGER_TRAVEL)
