@@ -18,11 +18,8 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-import jax  # noqa: E402
-
-from ddpgwb_jax.controllers import CONTROLLERS, VARIANTS, template_action  # noqa: E402
-from ddpgwb_jax.envs import TASKS, make_env  # noqa: E402
-from ddpgwb_jax.evaluation import evaluate, summarize  # noqa: E402
+from ddpgwb_jax.names import CONTROLLER_VARIANTS as VARIANTS  # noqa: E402
+from ddpgwb_jax.names import TASK_NAMES as TASKS  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,7 +63,11 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
 
 def evaluate_controllers(task: str, variants, cfg: EvaluateConfig) -> dict:
     """Evaluates base-controller variants of one task with a single compiled program."""
-    from ddpgwb_jax.envs import EnvConfig
+    import jax
+
+    from ddpgwb_jax.controllers import CONTROLLERS, template_action
+    from ddpgwb_jax.envs import EnvConfig, make_env
+    from ddpgwb_jax.evaluation import evaluate, summarize
 
     horizon = max(cfg.episode_length, cfg.ensemble_length)
     env = make_env(task, EnvConfig(episode_length=horizon))
@@ -94,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    import jax
+
     tasks = list(TASKS) if cfg.task == "all" else [cfg.task]
     variants = list(VARIANTS) if cfg.policy == "all" else [cfg.policy]
     dev = jax.devices()[0]

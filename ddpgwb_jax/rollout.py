@@ -13,10 +13,9 @@ import dataclasses  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
-import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ddpgwb_jax.envs import TASKS, make_env  # noqa: E402
+from ddpgwb_jax.names import TASK_NAMES  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,8 +44,8 @@ def parse_args(argv: list[str]) -> RolloutConfig:
         except ValueError:
             raise ValueError(f"bad value {raw!r} for {key}: expected {kind.__name__}") from None
     cfg = RolloutConfig(**values)
-    if cfg.task not in TASKS:
-        raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASKS)}")
+    if cfg.task not in TASK_NAMES:
+        raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASK_NAMES)}")
     if cfg.num_envs < 1 or cfg.steps < 1:
         raise ValueError("num_envs and steps must be positive integers")
     return cfg
@@ -54,6 +53,10 @@ def parse_args(argv: list[str]) -> RolloutConfig:
 
 def run(cfg: RolloutConfig) -> dict:
     """Runs the rollout on device; returns host arrays of the first and last observations."""
+    import jax
+
+    from ddpgwb_jax.envs import make_env
+
     env = make_env(cfg.task)
 
     def rollout(key):
@@ -87,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     r = run(cfg)
+    import jax
+
     n = cfg.num_envs * cfg.steps
     print(f"{cfg.task}: {cfg.num_envs} envs x {cfg.steps} steps of random actions on "
           f"{jax.devices()[0].platform}; compile {r['compile_s']:.1f} s, "

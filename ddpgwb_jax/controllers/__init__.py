@@ -10,6 +10,7 @@ from typing import Callable
 
 import jax
 
+from ddpgwb_jax.names import CONTROLLER_VARIANTS
 from ddpgwb_jax.controllers.core import TemplateParams, template_action, wrap_quarter_turn
 
 __all__ = ["make_controller", "CONTROLLERS", "VARIANTS", "TemplateParams", "template_action",
@@ -27,7 +28,7 @@ _DEFAULT = {
                               place_tol=0.01, release_tol=0.003),
 }
 
-VARIANTS = ("default", "base0", "base1")
+VARIANTS = CONTROLLER_VARIANTS
 
 
 def _variant(params: TemplateParams, variant: str) -> TemplateParams:

@@ -1,6 +1,7 @@
 """Task registry and environment factory."""
 
 from ddpgwb_jax.envs import tasks
+from ddpgwb_jax.names import TASK_NAMES
 from ddpgwb_jax.envs.core import ACT_DIM, OBS_DIM, Env, EnvConfig, EnvState, TaskSpec
 
 __all__ = ["TASKS", "make_env", "Env", "EnvConfig", "EnvState", "TaskSpec", "OBS_DIM", "ACT_DIM"]
@@ -10,6 +11,7 @@ TASKS: dict[str, TaskSpec] = {
     "block_cup": tasks.BLOCK_CUP,
     "cup_cup": tasks.CUP_CUP,
 }
+assert tuple(TASKS) == TASK_NAMES
 
 
 def make_env(name: str, config: EnvConfig | None = None) -> Env:
