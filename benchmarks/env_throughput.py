@@ -25,7 +25,6 @@ from ddpgwb_jax import _xla  # noqa: E402
 _xla.configure()
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import rollout as mj_rollout  # noqa: E402

@@ -18,6 +18,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from ddpgwb_jax.cli import parse_overrides  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS as VARIANTS  # noqa: E402
 from ddpgwb_jax.names import TASK_NAMES as TASKS  # noqa: E402
 
@@ -37,19 +38,7 @@ class EvaluateConfig:
 
 def parse_args(argv: list[str]) -> EvaluateConfig:
     """Parses `key=value` arguments; raises ValueError with the valid choices."""
-    fields = {f.name for f in dataclasses.fields(EvaluateConfig)}
-    defaults = EvaluateConfig()
-    values = {}
-    for arg in argv:
-        key, sep, raw = arg.partition("=")
-        if not sep or key not in fields:
-            raise ValueError(f"unknown argument {arg!r}; valid keys: {', '.join(sorted(fields))}")
-        kind = type(getattr(defaults, key))
-        try:
-            values[key] = kind(raw)
-        except ValueError:
-            raise ValueError(f"bad value {raw!r} for {key}: expected {kind.__name__}") from None
-    cfg = EvaluateConfig(**values)
+    cfg = parse_overrides(EvaluateConfig, argv)
     if cfg.task != "all" and cfg.task not in TASKS:
         raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASKS)}, all")
     if cfg.policy != "all" and cfg.policy not in VARIANTS:

@@ -15,6 +15,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from ddpgwb_jax.cli import parse_overrides  # noqa: E402
 from ddpgwb_jax.names import TASK_NAMES  # noqa: E402
 
 
@@ -30,20 +31,7 @@ class RolloutConfig:
 
 def parse_args(argv: list[str]) -> RolloutConfig:
     """Parses `key=value` arguments against RolloutConfig; raises ValueError naming valid ones."""
-    fields = {f.name: f for f in dataclasses.fields(RolloutConfig)}
-    values = {}
-    for arg in argv:
-        key, sep, raw = arg.partition("=")
-        if not sep:
-            raise ValueError(f"expected key=value, got {arg!r}; valid keys: {', '.join(fields)}")
-        if key not in fields:
-            raise ValueError(f"unknown key {key!r}; valid keys: {', '.join(fields)}")
-        kind = type(getattr(RolloutConfig(), key))
-        try:
-            values[key] = kind(raw)
-        except ValueError:
-            raise ValueError(f"bad value {raw!r} for {key}: expected {kind.__name__}") from None
-    cfg = RolloutConfig(**values)
+    cfg = parse_overrides(RolloutConfig, argv)
     if cfg.task not in TASK_NAMES:
         raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASK_NAMES)}")
     if cfg.num_envs < 1 or cfg.steps < 1:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from ddpgwb_jax.envs import OBS_DIM, TASKS, EnvConfig, iiwa, make_env, tasks
+from ddpgwb_jax.envs import OBS_DIM, TASKS, EnvConfig, make_env, tasks
 from tests.rollouts import BATCH, HORIZON, actions, env_and_fns, place_object0
 
 TASK_NAMES = list(TASKS)

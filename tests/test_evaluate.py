@@ -48,7 +48,7 @@ def test_truncation_and_traced_step_limit(key):
         (["task=pouring"], "valid tasks: stacking, block_cup, cup_cup, all"),
         (["policy=base2"], "valid policies: default, base0, base1, all"),
         (["episodes=lots"], "bad value 'lots' for episodes"),
-        (["epsiodes=3"], "unknown argument 'epsiodes=3'"),
+        (["epsiodes=3"], "unknown key 'epsiodes'; valid keys: task, policy, episodes"),
         (["out=/no/such/dir/x.json"], "output folder does not exist"),
     ],
 )

@@ -10,8 +10,8 @@ from typing import Callable
 
 import jax
 
-from ddpgwb_jax.names import CONTROLLER_VARIANTS
 from ddpgwb_jax.controllers.core import TemplateParams, template_action, wrap_quarter_turn
+from ddpgwb_jax.names import CONTROLLER_VARIANTS
 
 __all__ = ["make_controller", "CONTROLLERS", "VARIANTS", "TemplateParams", "template_action",
            "wrap_quarter_turn"]

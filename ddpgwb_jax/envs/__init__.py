@@ -1,8 +1,8 @@
 """Task registry and environment factory."""
 
 from ddpgwb_jax.envs import tasks
-from ddpgwb_jax.names import TASK_NAMES
 from ddpgwb_jax.envs.core import ACT_DIM, OBS_DIM, Env, EnvConfig, EnvState, TaskSpec
+from ddpgwb_jax.names import TASK_NAMES
 
 __all__ = ["TASKS", "make_env", "Env", "EnvConfig", "EnvState", "TaskSpec", "OBS_DIM", "ACT_DIM"]
 
