@@ -1,8 +1,9 @@
-"""A short batched rollout of a task with random actions, printed as a table.
+"""A short batched rollout of a task, printed as a table.
 
-  python -m ddpgwb_jax.rollout task=stacking num_envs=4 steps=100 seed=0
+  python -m ddpgwb_jax.rollout task=stacking policy=default num_envs=4 steps=100 seed=0
 
-Shows that a task's env builds, compiles and steps, and what happened to the hand and objects.
+`policy` is a base controller (default, base0, base1) or `random`. Shows that a task's env
+builds, compiles and steps, and what happened to the hand and the objects.
 """
 
 from ddpgwb_jax import _xla
@@ -16,7 +17,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ddpgwb_jax.cli import parse_overrides  # noqa: E402
-from ddpgwb_jax.names import TASK_NAMES  # noqa: E402
+from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -24,6 +25,7 @@ class RolloutConfig:
     """Settings of the demo rollout."""
 
     task: str = "stacking"  # one of the registered tasks
+    policy: str = "default"  # a base controller (default, base0, base1) or "random"
     num_envs: int = 4  # envs stepped in parallel (vmap)
     steps: int = 100  # control steps (0.06 s each)
     seed: int = 0  # PRNG seed for resets and actions
@@ -34,6 +36,9 @@ def parse_args(argv: list[str]) -> RolloutConfig:
     cfg = parse_overrides(RolloutConfig, argv)
     if cfg.task not in TASK_NAMES:
         raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASK_NAMES)}")
+    if cfg.policy not in (*CONTROLLER_VARIANTS, "random"):
+        valid = ", ".join((*CONTROLLER_VARIANTS, "random"))
+        raise ValueError(f"unknown policy {cfg.policy!r}; valid policies: {valid}")
     if cfg.num_envs < 1 or cfg.steps < 1:
         raise ValueError("num_envs and steps must be positive integers")
     return cfg
@@ -42,22 +47,33 @@ def parse_args(argv: list[str]) -> RolloutConfig:
 def run(cfg: RolloutConfig) -> dict:
     """Runs the rollout on device; returns host arrays of the first and last observations."""
     import jax
+    import jax.numpy as jnp
 
+    from ddpgwb_jax.controllers import make_controller
     from ddpgwb_jax.envs import make_env
 
     env = make_env(cfg.task)
+    controller = None if cfg.policy == "random" else make_controller(cfg.task, cfg.policy)
 
     def rollout(key):
         key_reset, key_act = jax.random.split(key)
         state0 = jax.vmap(env.reset)(jax.random.split(key_reset, cfg.num_envs))
         acts = jax.random.uniform(key_act, (cfg.steps, cfg.num_envs, 5), minval=-1, maxval=1)
 
-        def body(s, a):
+        def body(carry, a):
+            s, done, steps, success = carry
+            if controller is not None:
+                a = jax.vmap(controller)(s.obs)
             s = jax.vmap(env.step)(s, a)
-            return s, s.terminated | s.truncated
+            steps = steps + (~done).astype(jnp.int32)
+            success = success | (~done & s.success)
+            done = done | s.terminated | s.truncated
+            return (s, done, steps, success), None
 
-        state, done = jax.lax.scan(body, state0, acts)
-        return state0.obs, state.obs, state.success, state.failure, done.any(axis=0)
+        zeros = jnp.zeros(cfg.num_envs, bool)
+        init = (state0, zeros, jnp.zeros(cfg.num_envs, jnp.int32), zeros)
+        (state, done, steps, success), _ = jax.lax.scan(body, init, acts)
+        return state0.obs, state.obs, success, steps, done
 
     fn = jax.jit(rollout)
     t0 = time.perf_counter()
@@ -65,8 +81,8 @@ def run(cfg: RolloutConfig) -> dict:
     t1 = time.perf_counter()
     out = jax.block_until_ready(compiled(jax.random.key(cfg.seed)))
     t2 = time.perf_counter()
-    first, last, success, failure, ended = map(np.asarray, out)
-    return dict(first=first, last=last, success=success, failure=failure, ended=ended,
+    first, last, success, steps, ended = map(np.asarray, out)
+    return dict(first=first, last=last, success=success, steps=steps, ended=ended,
                 compile_s=t1 - t0, run_s=t2 - t1)
 
 
@@ -81,15 +97,17 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     n = cfg.num_envs * cfg.steps
-    print(f"{cfg.task}: {cfg.num_envs} envs x {cfg.steps} steps of random actions on "
+    print(f"{cfg.task}: {cfg.num_envs} envs x {cfg.steps} steps of policy {cfg.policy} on "
           f"{jax.devices()[0].platform}; compile {r['compile_s']:.1f} s, "
           f"{n / r['run_s']:,.0f} env-steps/s")
-    print("env | hand xyz start -> end | object0 moved (m) | object1 moved (m) | ended | success")
+    print("env | hand xyz start -> end | object0 moved (m) | object1 moved (m) | success | steps")
     for i in range(cfg.num_envs):
-        f, l = r["first"][i], r["last"][i]
-        moved = [np.linalg.norm(l[s] - f[s]) for s in (slice(8, 11), slice(14, 17))]
-        print(f"{i:3d} | {np.round(f[:3], 3)} -> {np.round(l[:3], 3)} | {moved[0]:.3f} | "
-              f"{moved[1]:.3f} | {bool(r['ended'][i])} | {bool(r['success'][i])}")
+        first, last = r["first"][i], r["last"][i]
+        moved = [np.linalg.norm(last[s] - first[s]) for s in (slice(8, 11), slice(14, 17))]
+        print(f"{i:3d} | {np.round(first[:3], 3)} -> {np.round(last[:3], 3)} | {moved[0]:.3f} | "
+              f"{moved[1]:.3f} | {bool(r['success'][i])} | {int(r['steps'][i])}")
+    print(f"success {r['success'].mean():.0%} of {cfg.num_envs} episodes "
+          "(the last state is where each env stood after all steps; episodes are not reset)")
     return 0
 
 

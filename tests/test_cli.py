@@ -9,14 +9,15 @@ from ddpgwb_jax.rollout import RolloutConfig, parse_args
 
 
 def test_overrides_are_typed():
-    cfg = parse_args(["task=cup_cup", "num_envs=8", "steps=5", "seed=3"])
-    assert cfg == RolloutConfig(task="cup_cup", num_envs=8, steps=5, seed=3)
+    cfg = parse_args(["task=cup_cup", "num_envs=8", "steps=5", "seed=3", "policy=random"])
+    assert cfg == RolloutConfig(task="cup_cup", num_envs=8, steps=5, seed=3, policy="random")
 
 
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["tsak=stacking"], "unknown key 'tsak'; valid keys: task, num_envs, steps, seed"),
+        (["tsak=stacking"], "unknown key 'tsak'; valid keys: task, policy, num_envs, steps, seed"),
+        (["policy=learned"], "valid policies: default, base0, base1, random"),
         (["steps=many"], "bad value 'many' for steps: expected int"),
         (["task=pouring"], "unknown task 'pouring'; valid tasks: stacking, block_cup, cup_cup"),
         (["stacking"], "expected key=value"),
