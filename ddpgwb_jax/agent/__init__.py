@@ -1,0 +1,1 @@
+"""DDPGwB agent: networks and losses."""

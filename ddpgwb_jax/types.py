@@ -1,0 +1,16 @@
+"""Records shared by the buffer, the losses and the training loop."""
+
+from typing import NamedTuple
+
+import jax
+
+
+class Transition(NamedTuple):
+    """One environment transition (a leading batch axis is added by the callers)."""
+
+    obs: jax.Array  # [obs_dim] s_t
+    action: jax.Array  # [act_dim] executed a_t
+    reward: jax.Array  # [] r_t
+    terminated: jax.Array  # [] bool: s_{t+1} is terminal (no bootstrap)
+    truncated: jax.Array  # [] bool: time limit at s_{t+1} (bootstrap)
+    next_obs: jax.Array  # [obs_dim] s_{t+1}, the true next state (never a reset state)
