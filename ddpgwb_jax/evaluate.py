@@ -34,6 +34,7 @@ class EvaluateConfig:
     episode_length: int = 100  # step limit of the default controller's episodes
     ensemble_length: int = 140  # step limit of base0 / base1 (the paper's ensemble experiment)
     out: str = ""  # JSON file to write; empty: print only
+    chunk: int = 0  # episodes per compiled call (0: all at once); results are concatenated
 
 
 def parse_args(argv: list[str]) -> EvaluateConfig:
@@ -45,6 +46,8 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
         raise ValueError(f"unknown policy {cfg.policy!r}; valid policies: {', '.join(VARIANTS)}, all")
     if min(cfg.episodes, cfg.episode_length, cfg.ensemble_length) < 1:
         raise ValueError("episodes, episode_length and ensemble_length must be positive")
+    if cfg.chunk < 0 or (cfg.chunk and cfg.episodes % cfg.chunk):
+        raise ValueError(f"chunk must divide episodes ({cfg.episodes}), got {cfg.chunk}")
     if cfg.out and not Path(cfg.out).parent.is_dir():
         raise ValueError(f"output folder does not exist: {Path(cfg.out).parent}")
     return cfg
@@ -61,16 +64,22 @@ def evaluate_controllers(task: str, variants, cfg: EvaluateConfig) -> dict:
     horizon = max(cfg.episode_length, cfg.ensemble_length)
     env = make_env(task, EnvConfig(episode_length=horizon))
 
+    chunk = cfg.chunk or cfg.episodes
+
     def run(params, key, limit):  # numbers and limit are traced: all variants share one compile
         policy = lambda obs: template_action(obs, params)  # noqa: E731
-        return evaluate(policy, env, key, cfg.episodes, step_limit=limit)
+        return evaluate(policy, env, key, chunk, step_limit=limit)
 
     fn = jax.jit(run)
     out = {}
     for v in variants:
         limit = cfg.episode_length if v == "default" else cfg.ensemble_length
         t0 = time.perf_counter()
-        metrics = jax.block_until_ready(fn(CONTROLLERS[task][v], jax.random.key(cfg.seed), limit))
+        key = jax.random.key(cfg.seed)
+        parts = [fn(CONTROLLERS[task][v], jax.random.fold_in(key, i), limit)
+                 for i in range(cfg.episodes // chunk)] if cfg.chunk else [fn(
+                     CONTROLLERS[task][v], key, limit)]
+        metrics = jax.block_until_ready(jax.tree.map(lambda *x: jax.numpy.concatenate(x), *parts))
         out[v] = {**summarize(metrics), "episode_length": limit,
                   "wall_s": round(time.perf_counter() - t0, 2)}
     return out
