@@ -77,8 +77,7 @@ def evaluate_controllers(task: str, variants, cfg: EvaluateConfig) -> dict:
         t0 = time.perf_counter()
         key = jax.random.key(cfg.seed)
         parts = [fn(CONTROLLERS[task][v], jax.random.fold_in(key, i), limit)
-                 for i in range(cfg.episodes // chunk)] if cfg.chunk else [fn(
-                     CONTROLLERS[task][v], key, limit)]
+                 for i in range(cfg.episodes // chunk)]
         metrics = jax.block_until_ready(jax.tree.map(lambda *x: jax.numpy.concatenate(x), *parts))
         out[v] = {**summarize(metrics), "episode_length": limit,
                   "wall_s": round(time.perf_counter() - t0, 2)}

@@ -185,3 +185,18 @@ def test_ik_reaches_targets_across_the_workspace():
     np.testing.assert_allclose(np.asarray(site[:, -1]), corners, atol=3e-3)
     np.testing.assert_allclose(np.asarray(obs[:, -1, 5]), target[:, 3], atol=0.02)  # yaw
     np.testing.assert_allclose(np.asarray(obs[:, -1, 3:5]), 0.0, atol=0.03)  # still down
+
+
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_scenes_carry_both_cameras_aimed_at_the_table(task):
+    m = make_env(task).mj_model
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    for name in ("left", "right"):
+        cam = m.camera(name)
+        assert m.cam_fovy[cam.id] == pytest.approx(45.0)
+        pos, forward = d.cam_xpos[cam.id], -d.cam_xmat[cam.id].reshape(3, 3)[:, 2]
+        assert np.linalg.norm(pos - [0.55, 0, 0]) == pytest.approx(0.8, abs=1e-3)
+        to_target = (np.array([0.55, 0, 0]) - pos) / np.linalg.norm(np.array([0.55, 0, 0]) - pos)
+        np.testing.assert_allclose(forward, to_target, atol=1e-3)
+        assert np.degrees(np.arcsin(-forward[2])) == pytest.approx(60.0, abs=0.1)
