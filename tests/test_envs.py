@@ -200,3 +200,13 @@ def test_scenes_carry_both_cameras_aimed_at_the_table(task):
         to_target = (np.array([0.55, 0, 0]) - pos) / np.linalg.norm(np.array([0.55, 0, 0]) - pos)
         np.testing.assert_allclose(forward, to_target, atol=1e-3)
         assert np.degrees(np.arcsin(-forward[2])) == pytest.approx(60.0, abs=0.1)
+
+
+def test_object_pushed_off_the_table_is_flagged():
+    env = make_env("stacking")
+    state = jax.jit(env.reset)(jax.random.key(6))
+    a = int(env.ids.object_qpos[0])
+    for xyz, expected in (([1.2, 0.0, 0.025], True), ([0.6, 0.0, 0.025], False)):
+        qpos = state.data.qpos.at[a : a + 3].set(jnp.array(xyz))
+        data = jax.jit(mjx.kinematics)(env.mjx_model, state.data.replace(qpos=qpos))
+        assert bool(env._finish(data, state.target, state.t).off_table) is expected

@@ -115,6 +115,8 @@ class Env:
         self.ids = iiwa.robot_ids(self.mj_model)
         self.mjx_model = mjx.put_model(self.mj_model, impl=self.config.impl)
         self.home_qpos = iiwa.solve_home_qpos(self.mj_model, self.ids, self.config.start_pos)
+        table = self.mj_model.geom("table")  # the table's extent comes from the scene itself
+        self.table_xy = (np.array(table.pos[:2]), np.array(table.size[:2]))
         self.obs_dim, self.act_dim = OBS_DIM, ACT_DIM
 
     # ------------------------------------------------------------------ reset
@@ -198,10 +200,9 @@ class Env:
         obj_xmat = data.xmat[self.ids.object_body].reshape(2, 9)
         success = self.spec.success_fn(obj_pos, obj_xmat)
         failure = self.spec.failure_fn(obj_pos, obj_xmat) & ~success
-        off_table = jnp.any(
-            (jnp.abs(obj_pos[:, 0] - 0.55) > 0.6) | (jnp.abs(obj_pos[:, 1]) > 0.6)
-            | (obj_pos[:, 2] < -0.05)
-        )
+        centre, half = self.table_xy
+        outside = jnp.any(jnp.abs(obj_pos[:, :2] - centre) > half, axis=-1)
+        off_table = jnp.any(outside | (obj_pos[:, 2] < -0.05))
         return EnvState(
             data=data,
             obs=self.observe(data),
