@@ -1,4 +1,8 @@
-"""Typed `key=value` command-line overrides of a frozen config dataclass (no jax imports)."""
+"""Typed `key=value` command-line overrides of a frozen config dataclass (no jax imports).
+
+Nested configs take dotted keys (`agent.bc_lambda=0.02`); tuple fields take comma lists, with
+or without brackets (`agent.controllers=[base0,base1]`).
+"""
 
 import dataclasses
 from typing import Any, TypeVar
@@ -13,33 +17,70 @@ def _coerce(kind: type, raw: str, key: str) -> Any:
         if raw.lower() in ("false", "0", "no"):
             return False
         raise ValueError(f"bad value {raw!r} for {key}: expected true or false")
+    if kind is tuple:
+        items = [s.strip() for s in raw.strip().strip("[]()").split(",") if s.strip()]
+        if not items:
+            raise ValueError(f"bad value {raw!r} for {key}: expected a list such as [a,b]")
+        return tuple(items)
     try:
         return kind(raw)
     except ValueError:
         raise ValueError(f"bad value {raw!r} for {key}: expected {kind.__name__}") from None
 
 
-def parse_overrides(cls: type[T], argv: list[str]) -> T:
-    """Builds `cls()` with `key=value` overrides, each coerced to the type of its default.
+def field_names(cls_or_obj, prefix: str = "") -> list[str]:
+    """All settable keys of a (nested) config dataclass, dotted for nested ones."""
+    names = []
+    for f in dataclasses.fields(cls_or_obj):
+        value = getattr(cls_or_obj, f.name) if not isinstance(cls_or_obj, type) else None
+        default = value if value is not None else _default(f)
+        if dataclasses.is_dataclass(default):
+            names += field_names(default, f"{prefix}{f.name}.")
+        else:
+            names.append(prefix + f.name)
+    return names
+
+
+def _default(f: dataclasses.Field) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+        return f.default_factory()  # type: ignore[misc]
+    return None
+
+
+def _set(cfg: Any, key: str, raw: str, full_key: str) -> Any:
+    head, _, rest = key.partition(".")
+    current = getattr(cfg, head)
+    if rest:
+        return dataclasses.replace(cfg, **{head: _set(current, rest, raw, full_key)})
+    return dataclasses.replace(cfg, **{head: _coerce(type(current), raw, full_key)})
+
+
+def apply_overrides(cfg: T, argv: list[str]) -> T:
+    """Returns `cfg` with `key=value` overrides, each coerced to the type of the current value.
 
     Args:
-      cls: a dataclass whose fields all have defaults.
-      argv: arguments such as `["task=cup_cup", "episodes=10"]`.
+      cfg: a (possibly nested) frozen dataclass instance.
+      argv: arguments such as `["task=cup_cup", "agent.tau=0.01"]`.
 
     Returns:
-      The config.
+      The new config.
 
     Raises:
       ValueError: naming the valid keys for an unknown key or a bare word, or the expected type
         for a value that does not parse.
     """
-    defaults = cls()
-    names = [f.name for f in dataclasses.fields(cls)]
-    values = {}
+    names = field_names(cfg)
     for arg in argv:
         key, sep, raw = arg.partition("=")
         if not sep or key not in names:
             what = f"unknown key {key!r}" if sep else f"expected key=value, got {arg!r}"
             raise ValueError(f"{what}; valid keys: {', '.join(names)}")
-        values[key] = _coerce(type(getattr(defaults, key)), raw, key)
-    return dataclasses.replace(defaults, **values)
+        cfg = _set(cfg, key, raw, key)
+    return cfg
+
+
+def parse_overrides(cls: type[T], argv: list[str]) -> T:
+    """Builds `cls()` with `key=value` overrides (see `apply_overrides`)."""
+    return apply_overrides(cls(), argv)

@@ -1,0 +1,150 @@
+"""The DDPGwB agent (paper §III, Alg. 1) as pure functions over a typed `AgentState`.
+
+`make_agent` binds the networks, optimisers and the K base controllers once and returns
+`Agent(init, explore, act, update)`:
+- `explore`: Mixed Q-control (Eq. 1 / 5): with probability epsilon a random one of the K base
+  actions, otherwise the critic's best of {mu(s)} and the base actions; plus Gaussian noise.
+- `update`: one critic step on the base-controller bootstrap target (Eq. 3 / 7), one actor step
+  on the Q-filtered BC loss (Eq. 4 / 8), Polyak averaging of both targets.
+Base actions at s and s' are recomputed from the replayed observations by the pure controllers.
+"""
+
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from ddpgwb_jax.agent import losses
+from ddpgwb_jax.agent.networks import Actor, Critic
+from ddpgwb_jax.config import AgentConfig
+from ddpgwb_jax.types import Transition
+
+
+@struct.dataclass
+class AgentState:
+    """Online and target parameters with their optimiser states."""
+
+    actor_params: object
+    critic_params: object
+    target_actor_params: object
+    target_critic_params: object
+    actor_opt_state: object
+    critic_opt_state: object
+    steps: jax.Array  # [] int32 gradient steps taken
+
+
+class Agent(NamedTuple):
+    """The agent's pure functions (bound to one config and set of base controllers)."""
+
+    init: Callable[[jax.Array], AgentState]
+    explore: Callable[[AgentState, jax.Array, jax.Array, jax.Array], jax.Array]
+    act: Callable[[object, jax.Array], jax.Array]
+    update: Callable[[AgentState, Transition], tuple[AgentState, dict]]
+
+
+def make_agent(
+    cfg: AgentConfig,
+    obs_dim: int,
+    act_dim: int,
+    controllers: Sequence[Callable[[jax.Array], jax.Array]],
+) -> Agent:
+    """Builds the DDPGwB agent.
+
+    Args:
+      cfg: learner settings (the switches mixed_q, base_bootstrap, bc_filter, target_actor
+        select the ablations).
+      obs_dim: observation size.
+      act_dim: action size.
+      controllers: K >= 1 pure base controllers `obs [obs_dim] -> action [act_dim]`.
+
+    Returns:
+      Agent(init, explore, act, update).
+    """
+    if not controllers:
+        raise ValueError("DDPGwB needs at least one base controller")
+    actor = Actor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden))
+    critic = Critic(hidden=(cfg.hidden, cfg.hidden))
+    actor_opt, critic_opt = optax.adam(cfg.actor_lr), optax.adam(cfg.critic_lr)
+
+    def base_actions(obs: jax.Array) -> jax.Array:
+        """[..., obs_dim] -> [..., K, act_dim]."""
+        flat = obs.reshape(-1, obs_dim)
+        acts = jnp.stack([jax.vmap(c)(flat) for c in controllers], axis=1)
+        return acts.reshape(*obs.shape[:-1], len(controllers), act_dim)
+
+    def init(key: jax.Array) -> AgentState:
+        key_actor, key_critic = jax.random.split(key)
+        obs, act = jnp.zeros((obs_dim,)), jnp.zeros((act_dim,))
+        actor_params = actor.init(key_actor, obs)
+        critic_params = critic.init(key_critic, obs, act)
+        return AgentState(actor_params, critic_params, actor_params, critic_params,
+                          actor_opt.init(actor_params), critic_opt.init(critic_params),
+                          jnp.int32(0))
+
+    def act(actor_params, obs: jax.Array) -> jax.Array:
+        """Noise-free policy mu(s) (evaluation)."""
+        return actor.apply(actor_params, obs)
+
+    def explore(state: AgentState, obs: jax.Array, epsilon: jax.Array, key: jax.Array):
+        """Mixed Q-control for one observation [obs_dim] -> executed action [act_dim]."""
+        key_mix, key_member, key_noise = jax.random.split(key, 3)
+        base = base_actions(obs)  # [K, A]
+        mu = actor.apply(state.actor_params, obs)
+        greedy = mu
+        if cfg.mixed_q:
+            candidates = jnp.concatenate([mu[None], base])  # [K + 1, A]
+            q = critic.apply(state.critic_params, jnp.broadcast_to(obs, (len(candidates), obs_dim)),
+                             candidates)
+            greedy = candidates[jnp.argmax(q)]
+        member = jax.random.randint(key_member, (), 0, len(controllers))
+        action = jnp.where(jax.random.uniform(key_mix) < epsilon, base[member], greedy)
+        noise = cfg.noise_std * jax.random.normal(key_noise, (act_dim,))
+        return jnp.clip(action + noise, -1.0, 1.0)
+
+    def critic_loss_fn(critic_params, state: AgentState, batch: Transition, base_t: jax.Array):
+        q_tm1 = critic.apply(critic_params, batch.obs, batch.action)
+        next_actor = state.target_actor_params if cfg.target_actor else state.actor_params
+        a_t = actor.apply(next_actor, batch.next_obs)
+        q_t_actor = critic.apply(state.target_critic_params, batch.next_obs, a_t)
+        next_obs_k = jnp.broadcast_to(batch.next_obs[:, None], (*base_t.shape[:2], obs_dim))
+        q_t_base = critic.apply(state.target_critic_params, next_obs_k, base_t)
+        target = jax.vmap(losses.bootstrap_target, in_axes=(0, 0, 0, 0, None, None))(
+            batch.reward, batch.terminated, q_t_actor, q_t_base, cfg.gamma, cfg.base_bootstrap)
+        loss = losses.critic_loss(q_tm1, target)
+        return loss, {"critic_loss": loss, "q": jnp.mean(q_tm1), "target": jnp.mean(target)}
+
+    def actor_loss_fn(actor_params, critic_params, obs: jax.Array, base_tm1: jax.Array):
+        a = actor.apply(actor_params, obs)
+        q_a = critic.apply(critic_params, obs, a)
+        obs_k = jnp.broadcast_to(obs[:, None], (*base_tm1.shape[:2], obs_dim))
+        q_b = critic.apply(critic_params, obs_k, base_tm1)
+        loss, metrics = losses.actor_loss(a, q_a, base_tm1, q_b, cfg.bc_lambda, cfg.bc_filter)
+        return loss, {**metrics, "actor_loss": loss}
+
+    def update(state: AgentState, batch: Transition) -> tuple[AgentState, dict]:
+        """One gradient step of critic then actor on a batch [B, ...]; Polyak targets."""
+        base_tm1, base_t = base_actions(batch.obs), base_actions(batch.next_obs)
+        (_, c_metrics), c_grads = jax.value_and_grad(critic_loss_fn, has_aux=True)(
+            state.critic_params, state, batch, base_t)
+        c_updates, critic_opt_state = critic_opt.update(c_grads, state.critic_opt_state)
+        critic_params = optax.apply_updates(state.critic_params, c_updates)
+        (_, a_metrics), a_grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(
+            state.actor_params, critic_params, batch.obs, base_tm1)
+        a_updates, actor_opt_state = actor_opt.update(a_grads, state.actor_opt_state)
+        actor_params = optax.apply_updates(state.actor_params, a_updates)
+        new_state = AgentState(
+            actor_params=actor_params,
+            critic_params=critic_params,
+            target_actor_params=optax.incremental_update(actor_params, state.target_actor_params,
+                                                         cfg.tau),
+            target_critic_params=optax.incremental_update(critic_params,
+                                                          state.target_critic_params, cfg.tau),
+            actor_opt_state=actor_opt_state,
+            critic_opt_state=critic_opt_state,
+            steps=state.steps + 1,
+        )
+        return new_state, {**c_metrics, **a_metrics}
+
+    return Agent(init=init, explore=explore, act=act, update=update)

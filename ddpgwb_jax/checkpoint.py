@@ -1,0 +1,68 @@
+"""Checkpoints of whole training states: one msgpack file, written atomically.
+
+The state is flattened to its leaves (PRNG keys as their raw key data) and serialised with
+flax's msgpack serialiser; restoring unflattens into the structure of a template state of the
+same config (e.g. `jax.eval_shape` of `init`), checking every shape and dtype, so a checkpoint
+from another config is refused instead of being misread.
+"""
+
+import os
+from pathlib import Path
+
+import jax
+import numpy as np
+from flax import serialization
+
+
+def _is_key(x) -> bool:
+    return jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def save(path: str | Path, tree, meta: dict) -> None:
+    """Writes `tree` (any pytree of arrays) and JSON-able `meta` to `path`, atomically."""
+    leaves = jax.device_get([jax.random.key_data(x) if _is_key(x) else x
+                             for x in jax.tree.leaves(tree)])
+    payload = {"meta": meta, "leaves": {str(i): np.asarray(x) for i, x in enumerate(leaves)}}
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(serialization.msgpack_serialize(payload))
+    os.replace(tmp, path)  # a crash mid-write leaves the previous checkpoint intact
+
+
+def restore(path: str | Path, template) -> tuple[object, dict]:
+    """Reads a checkpoint into the structure of `template`.
+
+    Args:
+      path: the checkpoint file.
+      template: a pytree (arrays or ShapeDtypeStructs) with the saved structure.
+
+    Returns:
+      (tree, meta).
+
+    Raises:
+      FileNotFoundError: when there is no checkpoint.
+      ValueError: when the checkpoint does not match the template.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    payload = serialization.msgpack_restore(path.read_bytes())
+    template_leaves, treedef = jax.tree.flatten(template)
+    saved = payload["leaves"]
+    if len(saved) != len(template_leaves):
+        raise ValueError(f"checkpoint {path} holds {len(saved)} arrays, this config needs "
+                         f"{len(template_leaves)}")
+    leaves = []
+    for i, t in enumerate(template_leaves):
+        x = np.asarray(saved[str(i)])
+        if _is_key(t):
+            impl = jax.random.key_impl(t) if isinstance(t, jax.Array) else None
+            if x.shape[: len(t.shape)] != tuple(t.shape):
+                raise ValueError(f"checkpoint {path} does not match this config (key {i})")
+            leaves.append(jax.random.wrap_key_data(x, impl=impl))
+            continue
+        if x.shape != tuple(t.shape) or x.dtype != t.dtype:
+            raise ValueError(f"checkpoint {path} does not match this config: array {i} is "
+                             f"{x.dtype}{list(x.shape)}, expected {t.dtype}{list(t.shape)}")
+        leaves.append(x)
+    return jax.tree.unflatten(treedef, leaves), payload["meta"]

@@ -1,0 +1,160 @@
+"""Training configuration: frozen dataclasses, named presets, validation (no jax imports).
+
+`resolve(argv)` applies `preset=` first, then every other `key=value` override, then checks the
+result; any problem is a ValueError whose message is one line naming what is valid.
+"""
+
+import dataclasses
+import math
+
+from ddpgwb_jax.cli import apply_overrides
+from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES
+
+ALGOS = ("ddpgwb",)
+PRESETS = ("fast", "paper", "quick")
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentConfig:
+    """Learner settings; defaults are the paper's (SPEC §3)."""
+
+    actor_lr: float = 1e-3  # Adam learning rate of the actor
+    critic_lr: float = 1e-3  # Adam learning rate of the critic
+    gamma: float = 0.99  # discount
+    tau: float = 5e-3  # Polyak step of the target networks
+    batch_size: int = 256  # transitions per gradient step
+    buffer_size: int = 1_000_000  # replay capacity per seed (never more than total_steps is kept)
+    hidden: int = 256  # width of both hidden layers of actor and critic
+    noise_std: float = 0.1  # Gaussian exploration noise added to every executed action
+    bc_lambda: float = 0.02  # lambda: weight of Q in the actor loss (Eq. 4 / 8)
+    epsilon_start: float = 1.0  # probability of executing a base action at step 0
+    epsilon_decay: float = 2e-5  # drop of epsilon per env step (delta)
+    controllers: tuple = ("default",)  # base controllers of the ensemble (default, base0, base1)
+    mixed_q: bool = True  # act by argmax Q over {mu(s)} and the base actions (Eq. 1 / 5)
+    base_bootstrap: bool = True  # max over base actions in the critic target (Eq. 3 / 7)
+    bc_filter: bool = True  # Q-filtered behaviour cloning in the actor loss (Eq. 4 / 8)
+    target_actor: bool = True  # use the target actor in the critic target (else the online one)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """One training run of one algorithm on one task, over `seeds` independent seeds."""
+
+    task: str = "stacking"  # stacking, block_cup or cup_cup
+    algo: str = "ddpgwb"  # learning algorithm
+    preset: str = "fast"  # fast (many envs per seed), paper (one env, the paper's schedule), quick
+    seeds: int = 1  # independent seeds, vmapped in one program; seed i uses seed + i
+    seed: int = 0  # first seed
+    total_steps: int = 200_000  # env steps per seed (rounded up to whole evaluation periods)
+    num_envs: int = 32  # envs per seed stepped in parallel
+    collect_steps: int = 4  # steps of every env between two update phases
+    update_ratio: float = 1.0  # gradient steps per env step (the paper's schedule gives ~1)
+    warmup_ramp: bool = True  # at most 5 |buffer| / batch_size updates per phase (reference code)
+    episode_length: int = 100  # steps before truncation
+    eval_every: int = 3000  # env steps per seed between evaluations (30 episodes of 100 steps)
+    eval_episodes: int = 100  # noise-free test episodes per evaluation
+    test_episodes: int = 1000  # episodes of the final test of the best parameters
+    checkpoint_every: int = 10  # evaluations between checkpoints (and always at the end)
+    stop_after: int = 0  # stop (checkpointed) after this many evaluations; 0: run to the end
+    run_dir: str = ""  # where results go; default runs/<task>-<algo>-<time>
+    resume: str = ""  # a run directory to continue
+    progress: bool = True  # print a progress bar
+    agent: AgentConfig = AgentConfig()
+
+    # Derived sizes: read-only, never written back.
+    @property
+    def steps_per_iter(self) -> int:
+        return self.num_envs * self.collect_steps
+
+    @property
+    def updates_per_iter(self) -> int:
+        return max(1, round(self.update_ratio * self.steps_per_iter))
+
+    @property
+    def iters_per_eval(self) -> int:
+        return max(1, round(self.eval_every / self.steps_per_iter))
+
+    @property
+    def steps_per_eval(self) -> int:
+        return self.iters_per_eval * self.steps_per_iter
+
+    @property
+    def num_evals(self) -> int:
+        return max(1, math.ceil(self.total_steps / self.steps_per_eval))
+
+    @property
+    def buffer_capacity(self) -> int:
+        return min(self.agent.buffer_size, self.num_evals * self.steps_per_eval)
+
+
+_PRESETS = {
+    "fast": {},
+    # SPEC §3: one env; after every 100 steps (one episode's worth) as many gradient steps.
+    "paper": {"num_envs": 1, "collect_steps": 100},
+    # A few minutes on a 2-core CPU: a short run that shows the whole pipeline.
+    "quick": {"total_steps": 4096, "num_envs": 16, "collect_steps": 4, "update_ratio": 0.25,
+              "eval_every": 1024, "eval_episodes": 16, "test_episodes": 64, "checkpoint_every": 2},
+}
+
+
+def validate(cfg: TrainConfig) -> TrainConfig:
+    """Checks a config; raises ValueError (one line naming the valid choices) on a bad value."""
+    if cfg.task not in TASK_NAMES:
+        raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASK_NAMES)}")
+    if cfg.algo not in ALGOS:
+        raise ValueError(f"unknown algo {cfg.algo!r}; valid algos: {', '.join(ALGOS)}")
+    if cfg.preset not in PRESETS:
+        raise ValueError(f"unknown preset {cfg.preset!r}; valid presets: {', '.join(PRESETS)}")
+    bad = [c for c in cfg.agent.controllers if c not in CONTROLLER_VARIANTS]
+    if bad:
+        raise ValueError(f"unknown controller {bad[0]!r}; valid controllers: "
+                         f"{', '.join(CONTROLLER_VARIANTS)}")
+    positive = ["seeds", "total_steps", "num_envs", "collect_steps", "episode_length", "eval_every",
+                "eval_episodes", "test_episodes", "checkpoint_every"]
+    for name in positive:
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"{name} must be a positive integer, got {getattr(cfg, name)}")
+    if cfg.test_episodes % cfg.eval_episodes:
+        raise ValueError(f"test_episodes ({cfg.test_episodes}) must be a multiple of eval_episodes "
+                         f"({cfg.eval_episodes})")
+    if cfg.update_ratio <= 0 or cfg.stop_after < 0 or cfg.seed < 0:
+        raise ValueError("update_ratio must be positive; stop_after and seed must be >= 0")
+    a = cfg.agent
+    if a.batch_size < 1 or a.buffer_size < a.batch_size or a.hidden < 1:
+        raise ValueError("agent.batch_size and agent.hidden must be positive and "
+                         "agent.buffer_size at least agent.batch_size")
+    if not (0 < a.tau <= 1 and 0 <= a.gamma <= 1 and 0 <= a.epsilon_start <= 1):
+        raise ValueError("agent.tau must lie in (0, 1]; agent.gamma and agent.epsilon_start in [0, 1]")
+    return cfg
+
+
+def resolve(argv: list[str]) -> TrainConfig:
+    """Builds the run's config from command-line `key=value` arguments.
+
+    Args:
+      argv: e.g. `["task=stacking", "seeds=5", "agent.bc_lambda=0.02"]`.
+
+    Returns:
+      The validated config: the preset's values first, then the overrides.
+
+    Raises:
+      ValueError: for an unknown key, a bad value or an invalid combination.
+    """
+    presets = [a for a in argv if a.startswith("preset=")]
+    cfg = apply_overrides(TrainConfig(), presets)  # checks the value's type and the key
+    if cfg.preset not in PRESETS:
+        raise ValueError(f"unknown preset {cfg.preset!r}; valid presets: {', '.join(PRESETS)}")
+    cfg = dataclasses.replace(cfg, **_PRESETS[cfg.preset])
+    cfg = apply_overrides(cfg, [a for a in argv if not a.startswith("preset=")])
+    return validate(cfg)
+
+
+def to_dict(cfg: TrainConfig) -> dict:
+    """The config as plain JSON-able data (tuples become lists)."""
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(data: dict) -> TrainConfig:
+    """Inverse of `to_dict`."""
+    agent = AgentConfig(**{**data["agent"], "controllers": tuple(data["agent"]["controllers"])})
+    return validate(TrainConfig(**{**data, "agent": agent}))

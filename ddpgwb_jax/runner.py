@@ -1,0 +1,175 @@
+"""The host side of a training run: compile, loop over evaluation periods, write files.
+
+Each evaluation period is one call of a compiled, seed-vmapped program; between calls the host
+only copies the period's small record back, writes metrics rows, shows progress and, every
+`checkpoint_every` periods, writes the whole state. Nothing here runs inside jit.
+"""
+
+import datetime
+import json
+import os
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from ddpgwb_jax import checkpoint
+from ddpgwb_jax.config import TrainConfig, to_dict
+from ddpgwb_jax.training import PeriodRecord, make_train, seed_keys
+
+CHECKPOINT = "checkpoint.msgpack"
+
+
+def _write_json(path: Path, doc: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def _card() -> str:
+    dev = jax.devices()[0]
+    return getattr(dev, "device_kind", dev.platform)
+
+
+def _rows(cfg: TrainConfig, rec: PeriodRecord, evals_done: int, wall: float) -> list[dict]:
+    host = jax.device_get(rec._asdict())
+    rows = []
+    for i in range(cfg.seeds):
+        row = {"eval": evals_done, "seed": cfg.seed + i, "wall_s": round(wall, 2)}
+        for k, v in host.items():
+            v = np.asarray(v)[i]
+            row[k] = int(v) if np.issubdtype(v.dtype, np.integer) else round(float(v), 6)
+        rows.append(row)
+    return rows
+
+
+def _truncate_metrics(path: Path, evals_done: int) -> None:
+    """Drops rows written after the checkpoint (a run stopped between the two)."""
+    if not path.exists():
+        return
+    keep = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["eval"] <= evals_done]
+    path.write_text("".join(ln + "\n" for ln in keep))
+
+
+def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = "",
+        env=None, controllers=None) -> dict | None:
+    """Runs (or continues) a training run and writes its files.
+
+    Args:
+      cfg: the resolved config.
+      run_dir: the run directory (created if new).
+      resume: continue from `run_dir/checkpoint.msgpack`.
+      command: the command line, recorded in the summary.
+      env, controllers: override the task's env and base controllers (tests use a toy env).
+
+    Returns:
+      The summary dict, or None when the run stopped early at `cfg.stop_after`.
+    """
+    trainer = make_train(cfg, env, controllers)
+    init_fn = jax.jit(jax.vmap(trainer.init))
+    learn_fn = jax.jit(jax.vmap(trainer.learn), donate_argnums=0)
+    score_fn = jax.jit(jax.vmap(trainer.score))
+    record_fn = jax.jit(jax.vmap(trainer.record), donate_argnums=0)
+    keys = seed_keys(cfg)
+    timings = {"compile_s": 0.0, "train_s": 0.0, "test_s": 0.0}
+
+    t0 = time.perf_counter()
+    abstract = jax.eval_shape(init_fn, keys)
+    learn_c = learn_fn.lower(abstract).compile()
+    params = abstract.agent.actor_params
+    score_c = score_fn.lower(params, jax.eval_shape(jax.vmap(trainer.eval_key), abstract)).compile()
+    metrics_path = run_dir / "metrics.jsonl"
+    if resume:
+        state, meta = checkpoint.restore(run_dir / CHECKPOINT, abstract)
+        state = jax.device_put(state)
+        evals_done, elapsed = meta["evals"], meta["wall_s"]
+        timings = meta["timings"]
+        _truncate_metrics(metrics_path, evals_done)
+    else:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        _write_json(run_dir / "config.json", to_dict(cfg))
+        state = init_fn(keys)
+        evals_done, elapsed = 0, 0.0
+    jax.block_until_ready(state)
+    timings["compile_s"] += time.perf_counter() - t0
+    start_wall = t0  # wall-clock counts from this process start, plus earlier sessions
+
+    stop = min(cfg.num_evals, cfg.stop_after) if cfg.stop_after else cfg.num_evals
+    bar = _progress(cfg, evals_done)
+    since_ckpt = 0
+    t_loop = time.perf_counter()
+    while evals_done < stop:
+        state, learn_metrics = learn_c(state)
+        sums = score_c(state.agent.actor_params, jax.vmap(trainer.eval_key)(state))
+        state, rec = record_fn(state, learn_metrics, sums)
+        rows = _rows(cfg, rec, evals_done + 1, elapsed + time.perf_counter() - start_wall)
+        evals_done += 1
+        since_ckpt += 1
+        with metrics_path.open("a") as f:
+            f.write("".join(json.dumps(r) + "\n" for r in rows))
+        if bar is not None:
+            bar.update(cfg.steps_per_eval)
+            bar.set_postfix_str(
+                f"eval {np.mean([r['eval_success'] for r in rows]):.0%} "
+                f"train {np.mean([r['train_success'] for r in rows]):.0%} "
+                f"eps {rows[0]['epsilon']:.2f}", refresh=False)
+        if since_ckpt >= cfg.checkpoint_every or evals_done == stop:
+            timings["train_s"] += time.perf_counter() - t_loop
+            t_loop = time.perf_counter()
+            wall = elapsed + time.perf_counter() - start_wall
+            checkpoint.save(run_dir / CHECKPOINT, state,
+                            {"evals": evals_done, "wall_s": wall, "timings": timings})
+            since_ckpt = 0
+    if bar is not None:
+        bar.close()
+    if evals_done < cfg.num_evals:
+        return None
+
+    t_test = time.perf_counter()
+    test_keys = jax.vmap(trainer.test_keys)(state)  # [seeds, batches]
+    sums = sum(score_c(state.best_actor_params, test_keys[:, j]) for j in range(test_keys.shape[1]))
+    test = jax.device_get(jax.vmap(trainer.test_record)(state, sums)._asdict())
+    timings["test_s"] += time.perf_counter() - t_test
+    wall = elapsed + time.perf_counter() - start_wall
+    summary = _summary(cfg, test, timings, wall, command)
+    _write_json(run_dir / "summary.json", summary)
+    return summary
+
+
+def _progress(cfg: TrainConfig, evals_done: int):
+    if not cfg.progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=cfg.num_evals * cfg.steps_per_eval, initial=evals_done * cfg.steps_per_eval,
+                unit="step", unit_scale=True, dynamic_ncols=True, mininterval=1.0,
+                desc=f"{cfg.task} x{cfg.seeds} seeds")
+
+
+def _summary(cfg: TrainConfig, test: dict, timings: dict, wall: float, command: str) -> dict:
+    seeds = []
+    for i in range(cfg.seeds):
+        seeds.append({
+            "seed": cfg.seed + i,
+            "best_eval_success": round(float(test["best_eval_success"][i]), 4),
+            "test_success": round(float(test["success"][i]), 4),
+            "test_mean_steps": round(float(test["mean_steps"][i]), 2),
+            "test_misbehaviour": round(float(test["misbehaviour"][i]), 4),
+            "train_success": round(float(test["train_success"][i]), 4),
+            "wall_s": round(wall, 1),  # seeds run together in one program
+        })
+    return {
+        "card": _card(),
+        "date": datetime.date.today().isoformat(),
+        "command": command,
+        "task": cfg.task,
+        "algo": cfg.algo,
+        "env_steps_per_seed": cfg.num_evals * cfg.steps_per_eval,
+        "test_episodes": cfg.test_episodes,
+        "test_success_mean": round(float(np.mean(test["success"])), 4),
+        "train_success_mean": round(float(np.mean(test["train_success"])), 4),
+        "wall_s": round(wall, 1),
+        "timings_s": {k: round(v, 1) for k, v in timings.items()},
+        "seeds": seeds,
+    }

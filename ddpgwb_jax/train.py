@@ -1,0 +1,86 @@
+"""Train DDPGwB on a task, over one or many seeds in one program.
+
+  python -m ddpgwb_jax.train task=stacking seeds=5 total_steps=200000 agent.bc_lambda=0.02
+  python -m ddpgwb_jax.train preset=quick                     # a few minutes on a laptop CPU
+  python -m ddpgwb_jax.train resume=runs/stacking-ddpgwb-20261213-230000
+
+A run directory gets `config.json` (the resolved config), `metrics.jsonl` (one row per
+evaluation and seed), `checkpoint.msgpack` (the whole training state of every seed: parameters,
+optimiser states, targets, replay buffer, envs, counters and keys) and, at the end,
+`summary.json`. A resumed run continues from the checkpoint to the same result as an
+uninterrupted run on the same device.
+"""
+
+from ddpgwb_jax import _xla
+
+_xla.configure()
+
+import datetime  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from ddpgwb_jax.cli import apply_overrides  # noqa: E402
+from ddpgwb_jax.config import TrainConfig, from_dict, resolve  # noqa: E402
+
+
+def parse_args(argv: list[str]) -> tuple[TrainConfig, Path, bool]:
+    """Resolves the config and the run directory before any work.
+
+    Returns:
+      (config, run directory, resuming).
+
+    Raises:
+      ValueError / FileNotFoundError: one line saying what is wrong and what is valid.
+    """
+    resume = [a.partition("=")[2] for a in argv if a.startswith("resume=")]
+    if resume:
+        run_dir = Path(resume[-1])
+        others = [a for a in argv if not a.startswith(("resume=", "progress="))]
+        if others:
+            raise ValueError(f"resume= continues a run with its saved config; drop {others[0]!r}")
+        if not (run_dir / "config.json").is_file():
+            raise FileNotFoundError(f"not a run directory (no config.json): {run_dir}")
+        if not (run_dir / "checkpoint.msgpack").is_file():
+            raise FileNotFoundError(f"no checkpoint to resume from in {run_dir}")
+        cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
+        cfg = apply_overrides(cfg, [a for a in argv if a.startswith("progress=")])
+        return cfg, run_dir, True
+    cfg = resolve(argv)
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    run_dir = Path(cfg.run_dir or f"runs/{cfg.task}-{cfg.algo}-{stamp}")
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise ValueError(f"run directory {run_dir} is not empty; pass resume={run_dir} to continue "
+                         "it or another run_dir=")
+    if not run_dir.parent.exists():
+        raise FileNotFoundError(f"parent folder of run_dir does not exist: {run_dir.parent}")
+    return cfg, run_dir, False
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point."""
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        cfg, run_dir, resuming = parse_args(argv)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    from ddpgwb_jax.runner import run
+
+    command = "python -m ddpgwb_jax.train " + " ".join(argv)
+    try:
+        summary = run(cfg, run_dir, resume=resuming, command=command)
+    except (ValueError, FileNotFoundError) as err:  # e.g. a checkpoint of another config
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if summary is None:
+        print(f"stopped after {cfg.stop_after} evaluations; continue with resume={run_dir}")
+        return 0
+    print(json.dumps({k: summary[k] for k in ("test_success_mean", "wall_s")}))
+    print(f"wrote {run_dir / 'summary.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

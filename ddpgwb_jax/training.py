@@ -1,0 +1,249 @@
+"""The whole DDPGwB training run as pure functions: `make_train(cfg) -> Trainer`.
+
+One *iteration* steps every env of a seed `collect_steps` times with Mixed Q-control, stores the
+transitions in the device replay buffer, then takes `updates_per_iter` gradient steps, all in
+`lax.scan`. One *evaluation period* is `iters_per_eval` iterations followed by a noise-free test
+of `eval_episodes` episodes (SPEC §5: every 30 training episodes, 100 test episodes); the best
+actor so far is kept. `Trainer.train(key)` runs every period and the final test of the best actor
+in one function; the CLI calls the pieces itself so that it can report
+progress and write checkpoints between periods; it compiles the period's training part and one
+`score` program (a batch of `eval_episodes` test episodes), which serves both the periodic
+evaluations and, called `test_episodes / eval_episodes` times, the final test. Every function is
+for one seed: the caller vmaps over seeds, and nothing reduces across them.
+"""
+
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from ddpgwb_jax.agent.ddpgwb import Agent, AgentState, make_agent
+from ddpgwb_jax.buffer import ReplayState, make_buffer
+from ddpgwb_jax.config import TrainConfig
+from ddpgwb_jax.evaluation import evaluate
+from ddpgwb_jax.types import Transition
+
+
+@struct.dataclass
+class TrainState:
+    """Everything a seed carries from one period to the next (and what a checkpoint holds)."""
+
+    agent: AgentState
+    replay: ReplayState
+    env_state: object  # the envs' states, leading axis [num_envs]
+    key: jax.Array
+    env_steps: jax.Array  # [] int32 env steps taken (all envs of the seed)
+    episodes: jax.Array  # [] int32 training episodes finished
+    successes: jax.Array  # [] int32 training episodes that ended in success
+    evals: jax.Array  # [] int32 evaluation periods done
+    best_actor_params: object
+    best_success: jax.Array  # [] float32 best evaluation success so far (-1 before the first)
+
+
+class PeriodRecord(NamedTuple):
+    """What one evaluation period reports (one row of the learning curve)."""
+
+    env_steps: jax.Array  # env steps at the evaluation
+    eval_success: jax.Array  # noise-free success rate of the current actor
+    eval_steps: jax.Array  # mean steps of its successful episodes
+    eval_misbehaviour: jax.Array  # rate of tipped cups / objects off the table
+    train_success: jax.Array  # success rate of all executed training episodes so far
+    train_episodes: jax.Array  # training episodes finished so far
+    epsilon: jax.Array  # probability of a base action at the end of the period
+    critic_loss: jax.Array  # mean over the period's gradient steps
+    actor_loss: jax.Array
+    bc_mask: jax.Array  # fraction of the batch where a base action beats mu(s)
+    updates: jax.Array  # gradient steps taken so far
+
+
+class TestRecord(NamedTuple):
+    """The final test of the best actor."""
+
+    success: jax.Array
+    mean_steps: jax.Array
+    misbehaviour: jax.Array
+    best_eval_success: jax.Array
+    train_success: jax.Array
+
+
+class TrainOutput(NamedTuple):
+    state: TrainState
+    curves: PeriodRecord  # leaves [num_evals]
+    test: TestRecord
+
+
+class Trainer(NamedTuple):
+    """Pure per-seed functions of one training run."""
+
+    init: Callable[[jax.Array], TrainState]
+    run_period: Callable[[TrainState], tuple[TrainState, PeriodRecord]]
+    test: Callable[[TrainState], TestRecord]
+    train: Callable[[jax.Array], TrainOutput]
+    agent: Agent
+    # The pieces of a period and of the test, for a host loop that compiles each once and
+    # reuses `score` for the periodic evaluations and the final test alike.
+    learn: Callable
+    score: Callable
+    eval_key: Callable
+    record: Callable
+    test_keys: Callable
+    test_record: Callable
+
+
+def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
+    return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
+
+
+def make_env_and_controllers(cfg: TrainConfig):
+    """The task's env (with the run's episode length) and its K base controllers."""
+    from ddpgwb_jax.controllers import make_controller
+    from ddpgwb_jax.envs import EnvConfig, make_env
+
+    env = make_env(cfg.task, EnvConfig(episode_length=cfg.episode_length))
+    return env, [make_controller(cfg.task, v) for v in cfg.agent.controllers]
+
+
+def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | None = None) -> Trainer:
+    """Builds the run's pure functions.
+
+    Args:
+      cfg: the run's config.
+      env: an env with `reset`, `step`, `obs_dim`, `act_dim` and `config.episode_length`;
+        defaults to the config's task.
+      controllers: the base controllers; default to the config's `agent.controllers` of the task.
+
+    Returns:
+      Trainer(init, run_period, test, train, agent).
+    """
+    if env is None:
+        env, default_controllers = make_env_and_controllers(cfg)
+        controllers = default_controllers if controllers is None else controllers
+    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers)
+    buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size)
+    n_envs, n_collect, n_updates = cfg.num_envs, cfg.collect_steps, cfg.updates_per_iter
+    a = cfg.agent
+
+    def epsilon(env_steps: jax.Array) -> jax.Array:
+        return jnp.maximum(a.epsilon_start - a.epsilon_decay * env_steps, 0.0)
+
+    def init(key: jax.Array) -> TrainState:
+        key, key_agent, key_env = jax.random.split(key, 3)
+        agent_state = agent.init(key_agent)
+        env_state = jax.vmap(env.reset)(jax.random.split(key_env, n_envs))
+        example = Transition(
+            obs=env_state.obs[0], action=jnp.zeros(env.act_dim), reward=env_state.reward[0],
+            terminated=env_state.terminated[0], truncated=env_state.truncated[0],
+            next_obs=env_state.obs[0])
+        zero = jnp.int32(0)
+        return TrainState(agent=agent_state, replay=buffer.init(example), env_state=env_state,
+                          key=key, env_steps=zero, episodes=zero, successes=zero, evals=zero,
+                          best_actor_params=agent_state.actor_params,
+                          best_success=jnp.float32(-1.0))
+
+    def collect_step(ts: TrainState, _):
+        key, key_act, key_reset = jax.random.split(ts.key, 3)
+        eps = epsilon(ts.env_steps)
+        actions = jax.vmap(agent.explore, in_axes=(None, 0, None, 0))(
+            ts.agent, ts.env_state.obs, eps, jax.random.split(key_act, n_envs))
+        nxt = jax.vmap(env.step)(ts.env_state, actions)
+        transition = Transition(obs=ts.env_state.obs, action=actions, reward=nxt.reward,
+                                terminated=nxt.terminated, truncated=nxt.truncated,
+                                next_obs=nxt.obs)
+        # Reset fully where an episode ended; the transition above keeps the true next state.
+        done = nxt.terminated | nxt.truncated
+        fresh = jax.vmap(env.reset)(jax.random.split(key_reset, n_envs))
+        env_state = jax.tree.map(
+            lambda f, x: jnp.where(done.reshape(-1, *([1] * (x.ndim - 1))), f, x), fresh, nxt)
+        ts = ts.replace(env_state=env_state, key=key, env_steps=ts.env_steps + n_envs,
+                        episodes=ts.episodes + jnp.sum(done),
+                        successes=ts.successes + jnp.sum(done & nxt.success))
+        return ts, transition
+
+    def update_step(carry, i):
+        agent_state, replay, key, active = carry
+        key, key_sample = jax.random.split(key)
+        new_state, metrics = agent.update(agent_state, buffer.sample(replay, key_sample))
+        ok = i < active  # the warm-up ramp: skipped steps leave the agent unchanged
+        agent_state = jax.tree.map(lambda n, o: jnp.where(ok, n, o), new_state, agent_state)
+        return (agent_state, replay, key, active), (metrics, ok)
+
+    def iteration(ts: TrainState, _):
+        # COLLECT
+        ts, transitions = jax.lax.scan(collect_step, ts, None, length=n_collect)
+        flat = jax.tree.map(lambda x: x.reshape(n_collect * n_envs, *x.shape[2:]), transitions)
+        replay = buffer.add(ts.replay, flat)
+        # UPDATE
+        active = jnp.where(buffer.can_sample(replay), n_updates, 0)
+        if cfg.warmup_ramp:
+            active = jnp.minimum(active, 5 * replay.size // a.batch_size)
+        key, key_update = jax.random.split(ts.key)
+        (agent_state, _, _, _), (metrics, ok) = jax.lax.scan(
+            update_step, (ts.agent, replay, key_update, active), jnp.arange(n_updates))
+        ts = ts.replace(agent=agent_state, replay=replay, key=key)
+        return ts, ({k: metrics[k] for k in ("critic_loss", "actor_loss", "bc_mask")}, ok)
+
+    def learn(ts: TrainState) -> tuple[TrainState, dict]:
+        """The period's training part: `iters_per_eval` iterations of collect + update."""
+        ts, (metrics, ok) = jax.lax.scan(iteration, ts, None, length=cfg.iters_per_eval)
+        return ts, {k: _masked_mean(v, ok) for k, v in metrics.items()}
+
+    def score(actor_params, key: jax.Array) -> jax.Array:
+        """Noise-free test of `eval_episodes` episodes -> [3] success, steps, misbehaviour sums."""
+        m = evaluate(lambda obs: agent.act(actor_params, obs), env, key, cfg.eval_episodes)
+        steps = jnp.sum(jnp.where(m.success, m.steps, 0)).astype(jnp.float32)
+        return jnp.stack([jnp.sum(m.success), steps, jnp.sum(m.misbehaviour)]).astype(jnp.float32)
+
+    def eval_key(ts: TrainState) -> jax.Array:
+        return jax.random.fold_in(ts.key, ts.evals)
+
+    def record(ts: TrainState, metrics: dict, sums: jax.Array) -> tuple[TrainState, PeriodRecord]:
+        """Keeps the best actor and writes the period's row of the learning curve."""
+        success = sums[0] / cfg.eval_episodes
+        params = ts.agent.actor_params
+        better = success >= ts.best_success
+        best = jax.tree.map(lambda n, o: jnp.where(better, n, o), params, ts.best_actor_params)
+        ts = ts.replace(evals=ts.evals + 1, best_actor_params=best,
+                        best_success=jnp.maximum(success, ts.best_success))
+        rec = PeriodRecord(
+            env_steps=ts.env_steps, eval_success=success,
+            eval_steps=sums[1] / jnp.maximum(sums[0], 1), eval_misbehaviour=sums[2] / cfg.eval_episodes,
+            train_success=ts.successes / jnp.maximum(ts.episodes, 1),
+            train_episodes=ts.episodes, epsilon=epsilon(ts.env_steps),
+            critic_loss=metrics["critic_loss"], actor_loss=metrics["actor_loss"],
+            bc_mask=metrics["bc_mask"], updates=ts.agent.steps)
+        return ts, rec
+
+    def run_period(ts: TrainState) -> tuple[TrainState, PeriodRecord]:
+        ts, metrics = learn(ts)
+        return record(ts, metrics, score(ts.agent.actor_params, eval_key(ts)))
+
+    def test_keys(ts: TrainState) -> jax.Array:
+        """Keys of the final test's batches of `eval_episodes` (none is used by a period)."""
+        base = jax.random.fold_in(ts.key, 1 << 30)
+        return jax.random.split(base, cfg.test_episodes // cfg.eval_episodes)
+
+    def test(ts: TrainState) -> TestRecord:
+        sums = jnp.sum(jax.lax.map(lambda k: score(ts.best_actor_params, k), test_keys(ts)), axis=0)
+        return test_record(ts, sums)
+
+    def test_record(ts: TrainState, sums: jax.Array) -> TestRecord:
+        return TestRecord(success=sums[0] / cfg.test_episodes,
+                          mean_steps=sums[1] / jnp.maximum(sums[0], 1),
+                          misbehaviour=sums[2] / cfg.test_episodes,
+                          best_eval_success=ts.best_success,
+                          train_success=ts.successes / jnp.maximum(ts.episodes, 1))
+
+    def train(key: jax.Array) -> TrainOutput:
+        ts = init(key)
+        ts, curves = jax.lax.scan(lambda s, _: run_period(s), ts, None, length=cfg.num_evals)
+        return TrainOutput(state=ts, curves=curves, test=test(ts))
+
+    return Trainer(init=init, run_period=run_period, test=test, train=train, agent=agent,
+                   learn=learn, score=score, eval_key=eval_key, record=record,
+                   test_keys=test_keys, test_record=test_record)
+
+
+def seed_keys(cfg: TrainConfig) -> jax.Array:
+    """Keys of the run's seeds: seed i of a sweep is `cfg.seed + i`, as if run alone."""
+    return jnp.stack([jax.random.key(cfg.seed + i) for i in range(cfg.seeds)])
