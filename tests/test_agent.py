@@ -1,0 +1,74 @@
+"""The DDPGwB agent's update and Mixed Q-control on fixed inputs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ddpgwb_jax.agent.ddpgwb import make_agent
+from ddpgwb_jax.config import AgentConfig
+from ddpgwb_jax.types import Transition
+
+OBS, ACT, B = 3, 2, 32
+BASES = [lambda o: jnp.array([0.5, -0.5]), lambda o: jnp.array([-0.2, 0.1])]
+
+
+def batch(key) -> Transition:
+    k1, k2, k3 = jax.random.split(key, 3)
+    obs = jax.random.normal(k1, (B, OBS))
+    return Transition(obs=obs, action=jax.random.uniform(k2, (B, ACT), minval=-1, maxval=1),
+                      reward=(obs[:, 0] > 0).astype(jnp.float32),
+                      terminated=obs[:, 0] > 0, truncated=jnp.zeros(B, bool),
+                      next_obs=jax.random.normal(k3, (B, OBS)))
+
+
+def test_updates_lower_the_critic_loss_and_move_targets_by_tau(key):
+    agent = make_agent(AgentConfig(hidden=16, tau=0.25), OBS, ACT, BASES)
+    state = agent.init(key)
+    data = batch(jax.random.key(1))
+    update = jax.jit(agent.update)
+    new, first = update(state, data)
+    for target, old, online in zip(jax.tree.leaves(new.target_critic_params),
+                                   jax.tree.leaves(state.target_critic_params),
+                                   jax.tree.leaves(new.critic_params)):
+        np.testing.assert_allclose(target, 0.75 * old + 0.25 * online, rtol=1e-6, atol=1e-7)
+    for _ in range(50):
+        new, last = update(new, data)
+    assert float(last["critic_loss"]) < 0.5 * float(first["critic_loss"])
+    assert int(new.steps) == 51
+
+
+def test_explore_takes_a_base_action_with_probability_epsilon(key):
+    agent = make_agent(AgentConfig(hidden=16, noise_std=0.0), OBS, ACT, BASES)
+    state = agent.init(key)
+    obs = jnp.ones(OBS)
+    keys = jax.random.split(jax.random.key(2), 400)
+    acts = jax.vmap(agent.explore, in_axes=(None, None, None, 0))(state, obs, 1.0, keys)
+    members = [np.all(np.isclose(acts, jnp.asarray(b(obs))), axis=-1) for b in BASES]
+    assert np.all(members[0] | members[1])
+    assert 0.4 < members[0].mean() < 0.6  # a random member of the ensemble
+
+
+@pytest.mark.parametrize("mixed_q", [True, False])
+def test_greedy_action_is_the_critics_best_candidate(key, mixed_q):
+    agent = make_agent(AgentConfig(hidden=16, noise_std=0.0, mixed_q=mixed_q), OBS, ACT, BASES)
+    state = agent.init(key)
+    obs = jnp.array([0.3, -1.0, 2.0])
+    act = agent.explore(state, obs, 0.0, jax.random.key(3))
+    mu = agent.act(state.actor_params, obs)
+    if not mixed_q:
+        np.testing.assert_allclose(act, mu, rtol=1e-6)
+        return
+    from ddpgwb_jax.agent.networks import Critic
+
+    candidates = jnp.stack([mu, *[b(obs) for b in BASES]])
+    q = Critic(hidden=(16, 16)).apply(state.critic_params, jnp.broadcast_to(obs, (3, OBS)),
+                                      candidates)
+    np.testing.assert_allclose(act, candidates[jnp.argmax(q)], rtol=1e-6)
+
+
+def test_noise_is_added_and_clipped(key):
+    agent = make_agent(AgentConfig(hidden=16, noise_std=5.0), OBS, ACT, BASES)
+    acts = jax.vmap(agent.explore, in_axes=(None, None, None, 0))(
+        agent.init(key), jnp.ones(OBS), 1.0, jax.random.split(key, 64))
+    assert float(jnp.max(jnp.abs(acts))) == 1.0 and float(jnp.std(acts)) > 0.5

@@ -1,0 +1,112 @@
+"""The training loop on the toy env: it learns, it is deterministic, seeds are independent and
+vmapped seeds equal lone runs, and a stopped-and-resumed run equals an uninterrupted one."""
+
+import dataclasses
+import functools
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ddpgwb_jax.config import AgentConfig, TrainConfig
+from ddpgwb_jax.runner import run
+from ddpgwb_jax.training import make_train, seed_keys
+from tests.toy_env import ToyEnv
+
+# The toy base controller creeps right at 0.3: it succeeds only from starts x0 >= 0.25 (25%).
+CONTROLLERS = [lambda obs: jnp.array([0.3])]
+CFG = TrainConfig(
+    total_steps=2400, num_envs=8, collect_steps=5, eval_every=400, eval_episodes=50,
+    test_episodes=200, progress=False,
+    agent=AgentConfig(batch_size=64, hidden=32, epsilon_decay=1e-3),
+)
+
+
+@functools.lru_cache(maxsize=None)
+def compiled_train(cfg: TrainConfig = CFG):
+    return jax.jit(jax.vmap(make_train(cfg, ToyEnv(), CONTROLLERS).train))
+
+
+def leaves(tree) -> list[np.ndarray]:
+    return [np.asarray(x) for x in jax.tree.leaves(tree)]
+
+
+def test_learns_to_beat_the_base_controller():
+    out = compiled_train()(seed_keys(dataclasses.replace(CFG, seeds=2)))
+    assert out.curves.eval_success.shape == (2, CFG.num_evals)
+    assert np.all(np.isfinite(np.asarray(out.curves.critic_loss)))
+    first_train = np.asarray(out.curves.train_success)[:, 0]
+    assert np.all(np.abs(first_train - 0.25) < 0.15)  # early episodes are the base controller's
+    assert np.all(np.asarray(out.test.success) >= 0.95)  # the learned actor goes straight right
+    assert np.all(np.asarray(out.curves.epsilon)[:, -1] == 0.0)
+
+
+def test_same_key_gives_bit_identical_parameters():
+    keys = seed_keys(dataclasses.replace(CFG, seeds=2))
+    a, b = compiled_train()(keys), compiled_train()(keys)
+    for x, y in zip(leaves(a.state.agent), leaves(b.state.agent)):
+        np.testing.assert_array_equal(x, y)
+    # and different seeds learn different parameters
+    p = a.state.agent.actor_params
+    assert not np.array_equal(*[np.asarray(jax.tree.leaves(p)[0])[i] for i in (0, 1)])
+
+
+def test_a_seed_in_a_vmapped_batch_equals_the_seed_run_alone():
+    """Seed 1 of a 3-seed batch against seed 1 alone, after one evaluation period (165 updates).
+
+    Not bit-equal: XLA's batched matmul on CPU sums in another order than the unbatched one
+    (about 2e-6 on a 64 x 32 product), and over thousands of updates such differences grow as
+    in any chaotic system. After one period they stay at float rounding, while a seed mixed up
+    with another (shared keys, a reduction across seeds) would differ by O(1) at once.
+    """
+    trainer = make_train(CFG, ToyEnv(), CONTROLLERS)
+    init, period = jax.jit(jax.vmap(trainer.init)), jax.jit(jax.vmap(trainer.run_period))
+    batch, rec_b = period(init(seed_keys(dataclasses.replace(CFG, seeds=3))))
+    alone, rec_a = period(init(seed_keys(dataclasses.replace(CFG, seed=1, seeds=1))))
+    other, _ = period(init(seed_keys(CFG)))  # seed 0: a genuinely different run
+    for x, y, z in zip(leaves(batch.agent), leaves(alone.agent), leaves(other.agent)):
+        np.testing.assert_allclose(x[1], y[0], rtol=0, atol=1e-5)
+    assert max(np.max(np.abs(x[1] - z[0])) for x, z in
+               zip(leaves(batch.agent.actor_params), leaves(other.agent.actor_params))) > 1e-2
+    for x, y in zip(leaves(batch.replay), leaves(alone.replay)):  # the same transitions
+        np.testing.assert_allclose(x[1], y[0], rtol=0, atol=1e-5)
+    assert int(rec_b.train_episodes[1]) == int(rec_a.train_episodes[0])
+
+
+def test_resumed_run_equals_the_uninterrupted_run(tmp_path):
+    cfg = dataclasses.replace(CFG, seeds=2, checkpoint_every=1)
+    full = run(cfg, tmp_path / "full", env=ToyEnv(), controllers=CONTROLLERS)
+    stopped = run(dataclasses.replace(cfg, stop_after=2), tmp_path / "part", env=ToyEnv(),
+                  controllers=CONTROLLERS)
+    assert stopped is None and not (tmp_path / "part" / "summary.json").exists()
+    resumed = run(cfg, tmp_path / "part", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
+    for a, b in zip(full["seeds"], resumed["seeds"]):
+        assert {k: v for k, v in a.items() if k != "wall_s"} == \
+               {k: v for k, v in b.items() if k != "wall_s"}
+
+    def curve(name):
+        rows = [json.loads(ln) for ln in (tmp_path / name / "metrics.jsonl").read_text().splitlines()]
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+    assert curve("full") == curve("part")
+    assert len(curve("full")) == cfg.num_evals * cfg.seeds
+
+
+def test_the_warm_up_ramp_limits_early_updates():
+    cfg = dataclasses.replace(CFG, total_steps=400, eval_every=40)  # 1 iteration per period
+    out = compiled_train(cfg)(seed_keys(cfg))
+    updates = np.asarray(out.curves.updates)[0]
+    stored = np.asarray(out.curves.env_steps)[0]
+    # at most 5 |buffer| / batch per phase, and never more than the phase's 40
+    expected = np.cumsum(np.minimum(40, np.where(stored >= 64, 5 * stored // 64, 0)))
+    np.testing.assert_array_equal(updates, expected)
+
+
+def test_restore_refuses_a_checkpoint_of_another_config(tmp_path):
+    cfg = dataclasses.replace(CFG, stop_after=1, checkpoint_every=1)
+    run(cfg, tmp_path / "r", env=ToyEnv(), controllers=CONTROLLERS)
+    other = dataclasses.replace(cfg, num_envs=4)
+    with pytest.raises(ValueError, match="does not match this config"):
+        run(other, tmp_path / "r", resume=True, env=ToyEnv(), controllers=CONTROLLERS)

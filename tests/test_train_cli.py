@@ -1,0 +1,75 @@
+"""The train CLI: presets, typed dotted overrides, and one-line errors before any work."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from ddpgwb_jax.config import AgentConfig, TrainConfig, from_dict, resolve, to_dict
+from ddpgwb_jax.train import parse_args
+
+
+def test_preset_first_then_overrides_whatever_the_order():
+    cfg = resolve(["num_envs=2", "preset=paper", "agent.bc_lambda=0.05",
+                   "agent.controllers=[base0,base1]", "agent.target_actor=false"])
+    assert cfg.num_envs == 2 and cfg.collect_steps == 100 and cfg.preset == "paper"
+    assert cfg.agent == AgentConfig(bc_lambda=0.05, controllers=("base0", "base1"),
+                                    target_actor=False)
+    assert from_dict(json.loads(json.dumps(to_dict(cfg)))) == cfg
+
+
+def test_derived_sizes_follow_the_paper_schedule():
+    cfg = resolve(["preset=paper"])
+    assert (cfg.steps_per_iter, cfg.updates_per_iter, cfg.iters_per_eval) == (100, 100, 30)
+    assert cfg.num_evals * cfg.steps_per_eval == 201_000 and cfg.buffer_capacity == 201_000
+    fast = resolve([])
+    assert fast.updates_per_iter == fast.steps_per_iter == 128  # one update per env step
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["tsak=stacking"], "unknown key 'tsak'; valid keys: task, algo, preset"),
+        (["agent.lr=1"], "unknown key 'agent.lr'; valid keys: .*agent.actor_lr"),
+        (["seeds=five"], "bad value 'five' for seeds: expected int"),
+        (["agent.mixed_q=maybe"], "bad value 'maybe' for agent.mixed_q: expected true or false"),
+        (["task=pouring"], "unknown task 'pouring'; valid tasks: stacking, block_cup, cup_cup"),
+        (["preset=huge"], "unknown preset 'huge'; valid presets: fast, paper, quick"),
+        (["agent.controllers=[base0,base9]"], "unknown controller 'base9'; valid controllers"),
+        (["seeds=0"], "seeds must be a positive integer"),
+        (["test_episodes=150"], "must be a multiple of eval_episodes"),
+        (["stacking"], "expected key=value"),
+    ],
+)
+def test_bad_arguments_name_the_valid_choices(argv, message):
+    with pytest.raises(ValueError, match=message):
+        resolve(argv)
+
+
+def test_run_directories_are_checked(tmp_path):
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "x").write_text("")
+    with pytest.raises(ValueError, match="is not empty; pass resume="):
+        parse_args([f"run_dir={tmp_path / 'busy'}"])
+    with pytest.raises(FileNotFoundError, match="not a run directory"):
+        parse_args([f"resume={tmp_path / 'missing'}"])
+    with pytest.raises(ValueError, match="continues a run with its saved config"):
+        (tmp_path / "r").mkdir()
+        (tmp_path / "r" / "config.json").write_text(json.dumps(to_dict(TrainConfig())))
+        (tmp_path / "r" / "checkpoint.msgpack").write_text("")
+        parse_args([f"resume={tmp_path / 'r'}", "seeds=3"])
+    cfg, run_dir, resuming = parse_args([f"resume={tmp_path / 'r'}", "progress=false"])
+    assert resuming and run_dir == tmp_path / "r" and cfg.progress is False
+
+
+def test_cli_error_is_one_line_nonzero_and_writes_nothing(tmp_path):
+    run_dir = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "ddpgwb_jax.train", f"run_dir={run_dir}", "agent.tau=2"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.strip().splitlines() == [
+        "error: agent.tau must lie in (0, 1]; agent.gamma and agent.epsilon_start in [0, 1]"]
+    assert not run_dir.exists()
