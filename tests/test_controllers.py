@@ -65,11 +65,11 @@ def test_actions_stay_in_range():
 
 
 # Fixed easy starts: objects far apart (the carried object has risen clear of the cup rim by the
-# time it gets there) and square to the hand. The cup-cup controller does not yet solve a fixed
-# start reliably (the held cup slips out of the grasp mid-carry), so it has no such test yet.
+# time it gets there) and square to the hand.
 STARTS = {
     "stacking": ([[0.5, 0.08], [0.6, -0.08]], [0.0, 0.2]),
     "block_cup": ([[0.45, 0.12], [0.65, -0.1]], [0.0, 0.0]),
+    "cup_cup": ([[0.517, 0.005], [0.565, 0.125]], [0.773, -0.657]),
 }
 
 

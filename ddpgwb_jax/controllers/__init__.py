@@ -23,8 +23,9 @@ _DEFAULT = {
     # cube carried at 0.25 (bottom clear of the 15 cm rim), released with its bottom above it
     "block_cup": TemplateParams(grasp_dz=0.0, hover_dz=0.10, carry_z=0.25, release_dz=0.115,
                                 place_tol=0.01, release_tol=0.005),
-    # green cup held near its rim, carried at 0.33, released just above the blue cup's rim
-    "cup_cup": TemplateParams(grasp_dz=0.05, hover_dz=0.08, carry_z=0.33, release_dz=0.16, rest_z=0.075,
+    # green cup held at mid height (no pivoting about the pads), carried at 0.33, released just
+    # above the blue cup's rim
+    "cup_cup": TemplateParams(grasp_dz=0.0, hover_dz=0.08, carry_z=0.33, release_dz=0.16, rest_z=0.075,
                               place_tol=0.01, release_tol=0.003),
 }
 
