@@ -10,7 +10,7 @@ import math
 from ddpgwb_jax.cli import apply_overrides
 from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES
 
-ALGOS = ("ddpgwb",)
+ALGOS = ("ddpgwb", "ddpgfd", "residual")
 PRESETS = ("fast", "paper", "quick")
 
 
@@ -41,7 +41,7 @@ class TrainConfig:
     """One training run of one algorithm on one task, over `seeds` independent seeds."""
 
     task: str = "stacking"  # stacking, block_cup or cup_cup
-    algo: str = "ddpgwb"  # learning algorithm
+    algo: str = "ddpgwb"  # ddpgwb, ddpgfd (DDPG w/ BC + Demo) or residual (Residual RL)
     preset: str = "fast"  # fast (many envs per seed), paper (one env, the paper's schedule), quick
     seeds: int = 1  # independent seeds, vmapped in one program; seed i uses seed + i
     seed: int = 0  # first seed
@@ -59,6 +59,9 @@ class TrainConfig:
     run_dir: str = ""  # where results go; default runs/<task>-<algo>-<time>
     resume: str = ""  # a run directory to continue
     progress: bool = True  # print a progress bar
+    demo_episodes: int = 500  # ddpgfd: successful base-controller episodes in the demo buffer
+    demo_attempts: int = 2000  # ddpgfd: base-controller episodes run (at once) to find them
+    demo_fraction: float = 0.125  # ddpgfd: share of every batch drawn from the demos
     agent: AgentConfig = AgentConfig()
 
     # Derived sizes: read-only, never written back.
@@ -110,13 +113,16 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown controller {bad[0]!r}; valid controllers: "
                          f"{', '.join(CONTROLLER_VARIANTS)}")
     positive = ["seeds", "total_steps", "num_envs", "collect_steps", "episode_length", "eval_every",
-                "eval_episodes", "test_episodes", "checkpoint_every"]
+                "eval_episodes", "test_episodes", "checkpoint_every", "demo_episodes",
+                "demo_attempts"]
     for name in positive:
         if getattr(cfg, name) < 1:
             raise ValueError(f"{name} must be a positive integer, got {getattr(cfg, name)}")
     if cfg.test_episodes % cfg.eval_episodes:
         raise ValueError(f"test_episodes ({cfg.test_episodes}) must be a multiple of eval_episodes "
                          f"({cfg.eval_episodes})")
+    if not 0 < cfg.demo_fraction < 1:
+        raise ValueError(f"demo_fraction must lie in (0, 1), got {cfg.demo_fraction}")
     if cfg.update_ratio <= 0 or cfg.stop_after < 0 or cfg.seed < 0:
         raise ValueError("update_ratio must be positive; stop_after and seed must be >= 0")
     a = cfg.agent

@@ -21,6 +21,7 @@ from flax import struct
 from ddpgwb_jax.agent.ddpgwb import Agent, AgentState, make_agent
 from ddpgwb_jax.buffer import ReplayState, make_buffer
 from ddpgwb_jax.config import TrainConfig
+from ddpgwb_jax.demos import make_demos
 from ddpgwb_jax.evaluation import evaluate
 from ddpgwb_jax.types import Transition
 
@@ -32,6 +33,7 @@ class TrainState:
     agent: AgentState
     replay: ReplayState
     env_state: object  # the envs' states, leading axis [num_envs]
+    demos: ReplayState | None  # ddpgfd: successful base-controller episodes (else None)
     key: jax.Array
     env_steps: jax.Array  # [] int32 env steps taken (all envs of the seed)
     episodes: jax.Array  # [] int32 training episodes finished
@@ -119,8 +121,11 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
     if env is None:
         env, default_controllers = make_env_and_controllers(cfg)
         controllers = default_controllers if controllers is None else controllers
-    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers)
+    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo)
     buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size)
+    demo = make_demos(cfg, env, controllers[0]) if cfg.algo == "ddpgfd" else None
+    if demo is not None:  # agent rows of a mixed batch
+        agent_buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size - demo.batch_size)
     n_envs, n_collect, n_updates = cfg.num_envs, cfg.collect_steps, cfg.updates_per_iter
     a = cfg.agent
 
@@ -128,7 +133,7 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         return jnp.maximum(a.epsilon_start - a.epsilon_decay * env_steps, 0.0)
 
     def init(key: jax.Array) -> TrainState:
-        key, key_agent, key_env = jax.random.split(key, 3)
+        key, key_agent, key_env, key_demo = jax.random.split(key, 4)
         agent_state = agent.init(key_agent)
         env_state = jax.vmap(env.reset)(jax.random.split(key_env, n_envs))
         example = Transition(
@@ -136,7 +141,9 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
             terminated=env_state.terminated[0], truncated=env_state.truncated[0],
             next_obs=env_state.obs[0])
         zero = jnp.int32(0)
+        demos = None if demo is None else demo.collect(key_demo, buffer.init(example))
         return TrainState(agent=agent_state, replay=buffer.init(example), env_state=env_state,
+                          demos=demos,
                           key=key, env_steps=zero, episodes=zero, successes=zero, evals=zero,
                           best_actor_params=agent_state.actor_params,
                           best_success=jnp.float32(-1.0))
@@ -144,10 +151,10 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
     def collect_step(ts: TrainState, _):
         key, key_act, key_reset = jax.random.split(ts.key, 3)
         eps = epsilon(ts.env_steps)
-        actions = jax.vmap(agent.explore, in_axes=(None, 0, None, 0))(
+        actions, stored = jax.vmap(agent.explore, in_axes=(None, 0, None, 0))(
             ts.agent, ts.env_state.obs, eps, jax.random.split(key_act, n_envs))
         nxt = jax.vmap(env.step)(ts.env_state, actions)
-        transition = Transition(obs=ts.env_state.obs, action=actions, reward=nxt.reward,
+        transition = Transition(obs=ts.env_state.obs, action=stored, reward=nxt.reward,
                                 terminated=nxt.terminated, truncated=nxt.truncated,
                                 next_obs=nxt.obs)
         # Reset fully where an episode ended; the transition above keeps the true next state.
@@ -161,12 +168,18 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         return ts, transition
 
     def update_step(carry, i):
-        agent_state, replay, key, active = carry
-        key, key_sample = jax.random.split(key)
-        new_state, metrics = agent.update(agent_state, buffer.sample(replay, key_sample))
+        agent_state, replay, demos, key, active = carry
+        key, key_sample, key_demo = jax.random.split(key, 3)
+        if demo is None:
+            new_state, metrics = agent.update(agent_state, buffer.sample(replay, key_sample))
+        else:  # every batch mixes demo and agent transitions in a fixed proportion
+            batch = jax.tree.map(lambda d, x: jnp.concatenate([d, x]),
+                                 demo.buffer.sample(demos, key_demo),
+                                 agent_buffer.sample(replay, key_sample))
+            new_state, metrics = agent.update(agent_state, batch, demo.is_demo)
         ok = i < active  # the warm-up ramp: skipped steps leave the agent unchanged
         agent_state = jax.tree.map(lambda n, o: jnp.where(ok, n, o), new_state, agent_state)
-        return (agent_state, replay, key, active), (metrics, ok)
+        return (agent_state, replay, demos, key, active), (metrics, ok)
 
     def iteration(ts: TrainState, _):
         # COLLECT
@@ -178,8 +191,8 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         if cfg.warmup_ramp:
             active = jnp.minimum(active, 5 * replay.size // a.batch_size)
         key, key_update = jax.random.split(ts.key)
-        (agent_state, _, _, _), (metrics, ok) = jax.lax.scan(
-            update_step, (ts.agent, replay, key_update, active), jnp.arange(n_updates))
+        (agent_state, _, _, _, _), (metrics, ok) = jax.lax.scan(
+            update_step, (ts.agent, replay, ts.demos, key_update, active), jnp.arange(n_updates))
         ts = ts.replace(agent=agent_state, replay=replay, key=key)
         return ts, ({k: metrics[k] for k in ("critic_loss", "actor_loss", "bc_mask")}, ok)
 

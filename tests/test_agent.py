@@ -43,7 +43,8 @@ def test_explore_takes_a_base_action_with_probability_epsilon(key):
     state = agent.init(key)
     obs = jnp.ones(OBS)
     keys = jax.random.split(jax.random.key(2), 400)
-    acts = jax.vmap(agent.explore, in_axes=(None, None, None, 0))(state, obs, 1.0, keys)
+    acts, stored = jax.vmap(agent.explore, in_axes=(None, None, None, 0))(state, obs, 1.0, keys)
+    np.testing.assert_array_equal(acts, stored)
     members = [np.all(np.isclose(acts, jnp.asarray(b(obs))), axis=-1) for b in BASES]
     assert np.all(members[0] | members[1])
     assert 0.4 < members[0].mean() < 0.6  # a random member of the ensemble
@@ -54,7 +55,7 @@ def test_greedy_action_is_the_critics_best_candidate(key, mixed_q):
     agent = make_agent(AgentConfig(hidden=16, noise_std=0.0, mixed_q=mixed_q), OBS, ACT, BASES)
     state = agent.init(key)
     obs = jnp.array([0.3, -1.0, 2.0])
-    act = agent.explore(state, obs, 0.0, jax.random.key(3))
+    act, _ = agent.explore(state, obs, 0.0, jax.random.key(3))
     mu = agent.act(state.actor_params, obs)
     if not mixed_q:
         np.testing.assert_allclose(act, mu, rtol=1e-6)
@@ -69,6 +70,6 @@ def test_greedy_action_is_the_critics_best_candidate(key, mixed_q):
 
 def test_noise_is_added_and_clipped(key):
     agent = make_agent(AgentConfig(hidden=16, noise_std=5.0), OBS, ACT, BASES)
-    acts = jax.vmap(agent.explore, in_axes=(None, None, None, 0))(
+    acts, _ = jax.vmap(agent.explore, in_axes=(None, None, None, 0))(
         agent.init(key), jnp.ones(OBS), 1.0, jax.random.split(key, 64))
     assert float(jnp.max(jnp.abs(acts))) == 1.0 and float(jnp.std(acts)) > 0.5

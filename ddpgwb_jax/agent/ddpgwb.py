@@ -1,12 +1,18 @@
-"""The DDPGwB agent (paper §III, Alg. 1) as pure functions over a typed `AgentState`.
+"""The DDPGwB agent (paper §III, Alg. 1) and its baselines as pure functions over `AgentState`.
 
 `make_agent` binds the networks, optimisers and the K base controllers once and returns
-`Agent(init, explore, act, update)`:
+`Agent(init, explore, act, update)`. For `algo="ddpgwb"`:
 - `explore`: Mixed Q-control (Eq. 1 / 5): with probability epsilon a random one of the K base
   actions, otherwise the critic's best of {mu(s)} and the base actions; plus Gaussian noise.
 - `update`: one critic step on the base-controller bootstrap target (Eq. 3 / 7), one actor step
   on the Q-filtered BC loss (Eq. 4 / 8), Polyak averaging of both targets.
 Base actions at s and s' are recomputed from the replayed observations by the pure controllers.
+
+The baselines (SPEC §4) share the networks and losses:
+- `ddpgfd` (Nair et al. 2018): plain DDPG exploration and target; the Q-filtered BC term pulls
+  mu(s) towards the demonstrated action, on demo transitions only (`update`'s `is_demo`).
+- `residual` (Johannink et al. 2019): the env executes clip(b(s) + mu(s) + noise); the critic
+  and actor learn the residual by plain DDPG; no bootstrap or BC from the base.
 """
 
 from typing import Callable, NamedTuple, Sequence
@@ -39,9 +45,10 @@ class Agent(NamedTuple):
     """The agent's pure functions (bound to one config and set of base controllers)."""
 
     init: Callable[[jax.Array], AgentState]
-    explore: Callable[[AgentState, jax.Array, jax.Array, jax.Array], jax.Array]
-    act: Callable[[object, jax.Array], jax.Array]
-    update: Callable[[AgentState, Transition], tuple[AgentState, dict]]
+    # (state, obs, epsilon, key) -> (action for the env, action to store for the critic)
+    explore: Callable[[AgentState, jax.Array, jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
+    act: Callable[[object, jax.Array], jax.Array]  # noise-free policy for evaluation
+    update: Callable[..., tuple[AgentState, dict]]  # (state, batch, is_demo=None)
 
 
 def make_agent(
@@ -49,6 +56,7 @@ def make_agent(
     obs_dim: int,
     act_dim: int,
     controllers: Sequence[Callable[[jax.Array], jax.Array]],
+    algo: str = "ddpgwb",
 ) -> Agent:
     """Builds the DDPGwB agent.
 
@@ -57,13 +65,18 @@ def make_agent(
         select the ablations).
       obs_dim: observation size.
       act_dim: action size.
-      controllers: K >= 1 pure base controllers `obs [obs_dim] -> action [act_dim]`.
+      controllers: K >= 1 pure base controllers `obs [obs_dim] -> action [act_dim]` (ddpgfd
+        uses none at learning time; residual adds the first to its policy).
+      algo: ddpgwb, ddpgfd or residual.
 
     Returns:
       Agent(init, explore, act, update).
     """
     if not controllers:
         raise ValueError("DDPGwB needs at least one base controller")
+    if algo not in ("ddpgwb", "ddpgfd", "residual"):
+        raise ValueError(f"unknown algo {algo!r}; valid algos: ddpgwb, ddpgfd, residual")
+    uses_base = algo == "ddpgwb"  # base actions in exploration, target and BC
     actor = Actor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden))
     critic = Critic(hidden=(cfg.hidden, cfg.hidden))
     actor_opt, critic_opt = optax.adam(cfg.actor_lr), optax.adam(cfg.critic_lr)
@@ -84,12 +97,23 @@ def make_agent(
                           jnp.int32(0))
 
     def act(actor_params, obs: jax.Array) -> jax.Array:
-        """Noise-free policy mu(s) (evaluation)."""
-        return actor.apply(actor_params, obs)
+        """Noise-free policy (evaluation): mu(s), or clip(b(s) + mu(s)) for residual."""
+        mu = actor.apply(actor_params, obs)
+        if algo == "residual":
+            return jnp.clip(controllers[0](obs) + mu, -1.0, 1.0)
+        return mu
 
     def explore(state: AgentState, obs: jax.Array, epsilon: jax.Array, key: jax.Array):
-        """Mixed Q-control for one observation [obs_dim] -> executed action [act_dim]."""
+        """One observation [obs_dim] -> (env action, stored action), both [act_dim]."""
         key_mix, key_member, key_noise = jax.random.split(key, 3)
+        noise = cfg.noise_std * jax.random.normal(key_noise, (act_dim,))
+        if algo == "residual":
+            residual = jnp.clip(actor.apply(state.actor_params, obs) + noise, -1.0, 1.0)
+            return jnp.clip(controllers[0](obs) + residual, -1.0, 1.0), residual
+        if algo == "ddpgfd":
+            action = jnp.clip(actor.apply(state.actor_params, obs) + noise, -1.0, 1.0)
+            return action, action
+        # ddpgwb: Mixed Q-control
         base = base_actions(obs)  # [K, A]
         mu = actor.apply(state.actor_params, obs)
         greedy = mu
@@ -100,8 +124,8 @@ def make_agent(
             greedy = candidates[jnp.argmax(q)]
         member = jax.random.randint(key_member, (), 0, len(controllers))
         action = jnp.where(jax.random.uniform(key_mix) < epsilon, base[member], greedy)
-        noise = cfg.noise_std * jax.random.normal(key_noise, (act_dim,))
-        return jnp.clip(action + noise, -1.0, 1.0)
+        action = jnp.clip(action + noise, -1.0, 1.0)
+        return action, action
 
     def critic_loss_fn(critic_params, state: AgentState, batch: Transition, base_t: jax.Array):
         q_tm1 = critic.apply(critic_params, batch.obs, batch.action)
@@ -111,27 +135,46 @@ def make_agent(
         next_obs_k = jnp.broadcast_to(batch.next_obs[:, None], (*base_t.shape[:2], obs_dim))
         q_t_base = critic.apply(state.target_critic_params, next_obs_k, base_t)
         target = jax.vmap(losses.bootstrap_target, in_axes=(0, 0, 0, 0, None, None))(
-            batch.reward, batch.terminated, q_t_actor, q_t_base, cfg.gamma, cfg.base_bootstrap)
+            batch.reward, batch.terminated, q_t_actor, q_t_base, cfg.gamma,
+            cfg.base_bootstrap and uses_base)
         loss = losses.critic_loss(q_tm1, target)
         return loss, {"critic_loss": loss, "q": jnp.mean(q_tm1), "target": jnp.mean(target)}
 
-    def actor_loss_fn(actor_params, critic_params, obs: jax.Array, base_tm1: jax.Array):
+    def actor_loss_fn(actor_params, critic_params, obs: jax.Array, guide: jax.Array,
+                      allowed: jax.Array):
         a = actor.apply(actor_params, obs)
         q_a = critic.apply(critic_params, obs, a)
-        obs_k = jnp.broadcast_to(obs[:, None], (*base_tm1.shape[:2], obs_dim))
-        q_b = critic.apply(critic_params, obs_k, base_tm1)
-        loss, metrics = losses.actor_loss(a, q_a, base_tm1, q_b, cfg.bc_lambda, cfg.bc_filter)
+        obs_k = jnp.broadcast_to(obs[:, None], (*guide.shape[:2], obs_dim))
+        # Only allowed rows may clone (DDPGfD: demo transitions); others never beat mu(s).
+        q_g = jnp.where(allowed[:, None], critic.apply(critic_params, obs_k, guide), -jnp.inf)
+        bc_on = cfg.bc_filter and algo != "residual"
+        loss, metrics = losses.actor_loss(a, q_a, guide, q_g, cfg.bc_lambda, bc_on)
         return loss, {**metrics, "actor_loss": loss}
 
-    def update(state: AgentState, batch: Transition) -> tuple[AgentState, dict]:
-        """One gradient step of critic then actor on a batch [B, ...]; Polyak targets."""
-        base_tm1, base_t = base_actions(batch.obs), base_actions(batch.next_obs)
+    def update(state: AgentState, batch: Transition, is_demo: jax.Array | None = None):
+        """One gradient step of critic then actor on a batch [B, ...]; Polyak targets.
+
+        Args:
+          state: the agent.
+          batch: transitions [B, ...].
+          is_demo: [B] bool, rows from the demonstration buffer (ddpgfd only).
+
+        Returns:
+          (new state, metrics).
+        """
+        n = batch.obs.shape[0]
+        if uses_base:
+            base_tm1, base_t = base_actions(batch.obs), base_actions(batch.next_obs)
+            allowed = jnp.ones(n, bool)
+        else:  # the guide is the stored action; only demos may be cloned
+            base_tm1 = base_t = batch.action[:, None]
+            allowed = jnp.zeros(n, bool) if is_demo is None else is_demo
         (_, c_metrics), c_grads = jax.value_and_grad(critic_loss_fn, has_aux=True)(
             state.critic_params, state, batch, base_t)
         c_updates, critic_opt_state = critic_opt.update(c_grads, state.critic_opt_state)
         critic_params = optax.apply_updates(state.critic_params, c_updates)
         (_, a_metrics), a_grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(
-            state.actor_params, critic_params, batch.obs, base_tm1)
+            state.actor_params, critic_params, batch.obs, base_tm1, allowed)
         a_updates, actor_opt_state = actor_opt.update(a_grads, state.actor_opt_state)
         actor_params = optax.apply_updates(state.actor_params, a_updates)
         new_state = AgentState(

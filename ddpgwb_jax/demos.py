@@ -1,0 +1,72 @@
+"""Demonstrations for DDPG w/ BC + Demo (Nair et al. 2018): successful base-controller episodes
+collected on device into their own replay buffer before training (SPEC §4)."""
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ddpgwb_jax.buffer import Buffer, ReplayState, make_buffer
+from ddpgwb_jax.config import TrainConfig
+from ddpgwb_jax.types import Transition
+
+
+class Demos(NamedTuple):
+    """The demo buffer's functions and how a mixed batch is laid out."""
+
+    buffer: Buffer  # samples the demo rows of every batch
+    batch_size: int  # demo rows per batch (the first rows)
+    is_demo: jax.Array  # [B] bool: True for the demo rows
+    collect: Callable[[jax.Array, ReplayState], ReplayState]
+
+
+def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Array]) -> Demos:
+    """Builds the demo collector of a run.
+
+    `collect(key, template)` runs `demo_attempts` noise-free episodes of `controller` at once and
+    keeps every transition (up to each episode's end) of the first `demo_episodes` that succeed.
+
+    Args:
+      cfg: the run's config (demo_episodes, demo_attempts, demo_fraction, batch size).
+      env: the task's env.
+      controller: the base controller that demonstrates.
+
+    Returns:
+      Demos.
+    """
+    n_demo = max(1, round(cfg.demo_fraction * cfg.agent.batch_size))
+    if n_demo >= cfg.agent.batch_size:
+        raise ValueError("demo_fraction leaves no agent transitions in a batch")
+    capacity = cfg.demo_episodes * cfg.episode_length
+    buffer = make_buffer(capacity, n_demo, min_size=1)
+    attempts, horizon = cfg.demo_attempts, cfg.episode_length
+
+    def collect(key: jax.Array, template: ReplayState) -> ReplayState:
+        state = jax.vmap(env.reset)(jax.random.split(key, attempts))
+        false = jnp.zeros(attempts, bool)
+
+        def body(carry, _):
+            state, done, success = carry
+            action = jax.vmap(controller)(state.obs)
+            nxt = jax.vmap(env.step)(state, action)
+            tr = Transition(obs=state.obs, action=action, reward=nxt.reward,
+                            terminated=nxt.terminated, truncated=nxt.truncated, next_obs=nxt.obs)
+            alive = ~done
+            success = success | (alive & nxt.success)
+            done = done | nxt.terminated | nxt.truncated
+            return (nxt, done, success), (tr, alive)
+
+        (_, _, success), (trs, alive) = jax.lax.scan(body, (state, false, false), None,
+                                                     length=horizon)
+        chosen = success & (jnp.cumsum(success) <= cfg.demo_episodes)  # [attempts]
+        keep = (alive & chosen[None]).reshape(-1)  # [horizon * attempts]
+        flat = jax.tree.map(lambda x: x.reshape(horizon * attempts, *x.shape[2:]), trs)
+        slot = jnp.where(keep, jnp.cumsum(keep) - 1, capacity)  # out of range: dropped
+        empty = buffer.init(jax.tree.map(lambda x: x[0], template.data))
+        data = jax.tree.map(lambda buf, x: buf.at[slot].set(x.astype(buf.dtype), mode="drop"),
+                            empty.data, flat)
+        size = jnp.minimum(jnp.sum(keep), capacity).astype(jnp.int32)
+        return ReplayState(data=data, ptr=size % capacity, size=size)
+
+    is_demo = jnp.arange(cfg.agent.batch_size) < n_demo
+    return Demos(buffer=buffer, batch_size=n_demo, is_demo=is_demo, collect=collect)

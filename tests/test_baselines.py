@@ -1,0 +1,63 @@
+"""Baselines in the same framework: Residual RL and DDPG w/ BC + Demo on the toy env."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ddpgwb_jax.agent.ddpgwb import make_agent
+from ddpgwb_jax.config import AgentConfig
+from ddpgwb_jax.demos import make_demos
+from ddpgwb_jax.training import make_train, seed_keys
+from tests.test_train import CFG, CONTROLLERS
+from tests.toy_env import ToyEnv
+
+
+def test_residual_with_a_zero_network_is_the_base_controller(key):
+    base = lambda obs: jnp.tanh(obs[:2] * 3.0)  # noqa: E731
+    agent = make_agent(AgentConfig(hidden=16, noise_std=0.0), 3, 2, [base], algo="residual")
+    state = agent.init(key)
+    zero = jax.tree.map(jnp.zeros_like, state.actor_params)
+    state = state.replace(actor_params=zero)
+    obs = jax.random.normal(jax.random.key(1), (32, 3))
+    np.testing.assert_array_equal(jax.vmap(lambda o: agent.act(zero, o))(obs), jax.vmap(base)(obs))
+    env_action, stored = jax.vmap(agent.explore, in_axes=(None, 0, None, 0))(
+        state, obs, 1.0, jax.random.split(key, 32))
+    np.testing.assert_array_equal(env_action, jax.vmap(base)(obs))  # epsilon plays no part
+    np.testing.assert_array_equal(stored, 0.0)  # the critic learns the residual
+
+
+def test_demos_are_whole_successful_episodes():
+    cfg = dataclasses.replace(CFG, algo="ddpgfd", demo_episodes=5, demo_attempts=40)
+    env = ToyEnv()
+    demos = make_demos(cfg, env, CONTROLLERS[0])
+    trainer = make_train(cfg, env, CONTROLLERS)
+    template = jax.eval_shape(trainer.init, jax.random.key(0)).replay
+    template = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), template)
+    d = jax.jit(demos.collect)(jax.random.key(3), template)
+    n = int(d.size)
+    rewards = np.asarray(d.data.reward)[:n]
+    assert rewards.sum() == 5  # five episodes, each ends in its one success
+    ends = np.flatnonzero(np.asarray(d.data.terminated)[:n])
+    np.testing.assert_array_equal(ends, np.flatnonzero(rewards))
+    assert ends[-1] == n - 1 and np.all(np.asarray(d.data.obs)[n:] == 0)
+    # the demonstrations all come from starts x0 >= 0.25, the only ones the controller solves
+    starts = np.asarray(d.data.obs)[np.r_[0, ends[:-1] + 1], 0]
+    assert np.all(starts >= 0.25)
+    assert demos.batch_size == 8 and int(demos.is_demo.sum()) == 8  # 12.5% of a batch of 64
+
+
+@pytest.mark.parametrize("algo", ["ddpgfd", "residual"])
+def test_each_algo_trains_on_the_toy_env(algo):
+    cfg = dataclasses.replace(CFG, algo=algo, total_steps=800, demo_episodes=20,
+                              demo_attempts=100)
+    out = jax.jit(jax.vmap(make_train(cfg, ToyEnv(), CONTROLLERS).train))(seed_keys(cfg))
+    assert np.all(np.isfinite(np.asarray(out.curves.critic_loss)))
+    assert int(out.curves.updates[0, -1]) > 0
+    if algo == "ddpgfd":
+        assert float(out.curves.bc_mask[0, -1]) > 0  # demo rows are cloned where they win
+        assert int(out.state.demos.size[0]) > 0
+    else:
+        assert float(out.curves.bc_mask[0, -1]) == 0  # residual RL clones nothing
