@@ -1,0 +1,149 @@
+"""Gradient updates/s of the DDPGwB update, and the split of a training period's time.
+
+  python benchmarks/train_speed.py --seeds 1,8,32,64            # updates/s, seeds vmapped
+  python benchmarks/train_speed.py --split --task stacking --seeds 5
+
+Updates: each seed owns a replay buffer of random transitions; one compiled program runs
+`--updates` steps of (sample a batch of 256, base actions at s and s', critic step, actor step,
+Polyak) in `lax.scan`, vmapped over seeds. Split: one evaluation period of the default (fast)
+preset, timed as its three parts: collecting (env steps + Mixed Q-control), updating, and the
+100-episode evaluation. Compile time is excluded from every rate and reported on its own.
+Writes results/train_speed.json (merged per card) and prints markdown tables.
+"""
+
+import argparse
+import dataclasses
+import datetime
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ddpgwb_jax import _xla  # noqa: E402
+
+_xla.configure()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from ddpgwb_jax.agent.ddpgwb import make_agent  # noqa: E402
+from ddpgwb_jax.buffer import make_buffer  # noqa: E402
+from ddpgwb_jax.config import AgentConfig, resolve  # noqa: E402
+from ddpgwb_jax.controllers import make_controller  # noqa: E402
+from ddpgwb_jax.training import make_train, seed_keys  # noqa: E402
+from ddpgwb_jax.types import Transition  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def card() -> str:
+    dev = jax.devices()[0]
+    return getattr(dev, "device_kind", dev.platform)
+
+
+def timed(fn, *args, repeats: int = 2):
+    """(best seconds over `repeats` runs after a compile run, compile seconds)."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    compile_s = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best, compile_s
+
+
+def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000) -> dict:
+    cfg = AgentConfig()
+    agent = make_agent(cfg, 20, 5, [make_controller("stacking")])
+    buffer = make_buffer(capacity, cfg.batch_size)
+
+    def setup(key):
+        k_agent, k_data = jax.random.split(key)
+        leaves = jax.random.uniform(k_data, (capacity, 20 + 5 + 20))
+        data = Transition(obs=leaves[:, :20], action=leaves[:, 20:25] * 2 - 1,
+                          reward=(leaves[:, 0] > 0.9).astype(jnp.float32),
+                          terminated=leaves[:, 1] > 0.9, truncated=leaves[:, 2] > 0.99,
+                          next_obs=leaves[:, 25:])
+        replay = buffer.add(buffer.init(jax.tree.map(lambda x: x[0], data)), data)
+        return agent.init(k_agent), replay, key
+
+    def run(agent_state, replay, key):
+        def body(carry, _):
+            agent_state, key = carry
+            key, k = jax.random.split(key)
+            agent_state, metrics = agent.update(agent_state, buffer.sample(replay, k))
+            return (agent_state, key), metrics["critic_loss"]
+
+        (agent_state, _), losses = jax.lax.scan(body, (agent_state, key), None, length=num_updates)
+        return agent_state, losses[-1]
+
+    state = jax.jit(jax.vmap(setup))(seed_keys(dataclasses.replace(resolve([]), seeds=num_seeds)))
+    seconds, compile_s = timed(jax.jit(jax.vmap(run)), *state)
+    return {"seeds": num_seeds, "updates_per_seed": num_updates, "seconds": round(seconds, 3),
+            "compile_s": round(compile_s, 1),
+            "updates_per_s": round(num_seeds * num_updates / seconds)}
+
+
+def period_split(task: str, num_seeds: int) -> dict:
+    cfg = resolve([f"task={task}", f"seeds={num_seeds}"])
+    env_only = dataclasses.replace(cfg, update_ratio=1e-9)  # 1 update per iteration
+    out = {"task": task, "seeds": num_seeds, "num_envs": cfg.num_envs,
+           "steps_per_period": cfg.steps_per_eval, "updates_per_period": cfg.iters_per_eval *
+           cfg.updates_per_iter, "eval_episodes": cfg.eval_episodes}
+    for name, c in (("collect_and_update", cfg), ("collect_only", env_only)):
+        trainer = make_train(c)
+        state = jax.jit(jax.vmap(trainer.init))(seed_keys(c))
+        seconds, compile_s = timed(jax.jit(jax.vmap(trainer.learn)), state)
+        out[f"{name}_s"], out[f"{name}_compile_s"] = round(seconds, 3), round(compile_s, 1)
+        if name == "collect_and_update":
+            params = state.agent.actor_params
+            keys = jax.vmap(trainer.eval_key)(state)
+            seconds, compile_s = timed(jax.jit(jax.vmap(trainer.score)), params, keys)
+            out["eval_s"], out["eval_compile_s"] = round(seconds, 3), round(compile_s, 1)
+    out["update_s"] = round(out["collect_and_update_s"] - out["collect_only_s"], 3)
+    out["env_steps_per_s"] = round(num_seeds * cfg.steps_per_eval / out["collect_only_s"])
+    out["updates_per_s"] = round(num_seeds * out["updates_per_period"] / max(out["update_s"], 1e-9))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", default="1,8,32,64")
+    parser.add_argument("--updates", type=int, default=2000)
+    parser.add_argument("--split", action="store_true", help="time one period's parts instead")
+    parser.add_argument("--task", default="stacking")
+    parser.add_argument("--out", default=str(ROOT / "results" / "train_speed.json"))
+    args = parser.parse_args()
+    seeds = [int(s) for s in args.seeds.split(",")]
+    path = Path(args.out)
+    doc = json.loads(path.read_text()) if path.exists() else {}
+    entry = doc.setdefault(card(), {})
+    entry.update({"date": datetime.date.today().isoformat(),
+                  "command": "python benchmarks/train_speed.py " + " ".join(sys.argv[1:])})
+    if args.split:
+        rows = [period_split(args.task, s) for s in seeds]
+        entry["period_split"] = rows
+        print("| task | seeds | envs/seed | collect s | update s | eval s | env-steps/s | updates/s |")
+        print("|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['task']} | {r['seeds']} | {r['num_envs']} | {r['collect_only_s']} | "
+                  f"{r['update_s']} | {r['eval_s']} | {r['env_steps_per_s']:,} | "
+                  f"{r['updates_per_s']:,} |", flush=True)
+    else:
+        print("| seeds | updates/seed | s | updates/s (all seeds) |\n|---|---|---|---|")
+        rows = []
+        for s in seeds:
+            r = update_rate(s, args.updates)
+            rows.append(r)
+            print(f"| {s} | {r['updates_per_seed']} | {r['seconds']} | {r['updates_per_s']:,} |",
+                  flush=True)
+        entry["updates"] = rows
+    path.write_text(json.dumps(doc, indent=2) + "\n")
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
