@@ -59,6 +59,7 @@ class TrainConfig:
     run_dir: str = ""  # where results go; default runs/<task>-<algo>-<time>
     resume: str = ""  # a run directory to continue
     progress: bool = True  # print a progress bar
+    devices: str = "all"  # local devices to shard the seeds over: "all" or a count
     demo_episodes: int = 500  # ddpgfd: successful base-controller episodes in the demo buffer
     demo_attempts: int = 2000  # ddpgfd: base-controller episodes run (at once) to find them
     demo_fraction: float = 0.125  # ddpgfd: share of every batch drawn from the demos
@@ -121,6 +122,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if cfg.test_episodes % cfg.eval_episodes:
         raise ValueError(f"test_episodes ({cfg.test_episodes}) must be a multiple of eval_episodes "
                          f"({cfg.eval_episodes})")
+    if cfg.devices != "all" and not (cfg.devices.isdigit() and int(cfg.devices) > 0):
+        raise ValueError(f"devices must be 'all' or a positive count, got {cfg.devices!r}")
     if not 0 < cfg.demo_fraction < 1:
         raise ValueError(f"demo_fraction must lie in (0, 1), got {cfg.demo_fraction}")
     if cfg.update_ratio <= 0 or cfg.stop_after < 0 or cfg.seed < 0:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ddpgwb_jax import checkpoint
 from ddpgwb_jax.config import TrainConfig, to_dict
@@ -52,6 +53,18 @@ def _truncate_metrics(path: Path, evals_done: int) -> None:
     path.write_text("".join(ln + "\n" for ln in keep))
 
 
+def seed_sharding(cfg: TrainConfig) -> NamedSharding:
+    """Shards the leading seed axis over the local devices (all, or `cfg.devices` of them).
+
+    Seeds never interact, so each device runs its share of seeds with no communication. The
+    device count used is the largest that divides the number of seeds.
+    """
+    available = jax.local_devices()
+    wanted = len(available) if cfg.devices == "all" else min(int(cfg.devices), len(available))
+    n = max(d for d in range(1, wanted + 1) if cfg.seeds % d == 0)
+    return NamedSharding(Mesh(np.array(available[:n]), ("seed",)), PartitionSpec("seed"))
+
+
 def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = "",
         env=None, controllers=None) -> dict | None:
     """Runs (or continues) a training run and writes its files.
@@ -67,22 +80,25 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
       The summary dict, or None when the run stopped early at `cfg.stop_after`.
     """
     trainer = make_train(cfg, env, controllers)
-    init_fn = jax.jit(jax.vmap(trainer.init))
-    learn_fn = jax.jit(jax.vmap(trainer.learn), donate_argnums=0)
-    score_fn = jax.jit(jax.vmap(trainer.score))
-    record_fn = jax.jit(jax.vmap(trainer.record), donate_argnums=0)
-    keys = seed_keys(cfg)
+    shard = seed_sharding(cfg)  # every array below has the seed axis first
+    init_fn = jax.jit(jax.vmap(trainer.init), out_shardings=shard)
+    learn_fn = jax.jit(jax.vmap(trainer.learn), donate_argnums=0, out_shardings=shard)
+    score_fn = jax.jit(jax.vmap(trainer.score), out_shardings=shard)
+    record_fn = jax.jit(jax.vmap(trainer.record), donate_argnums=0, out_shardings=shard)
+    keys = jax.device_put(seed_keys(cfg), shard)
     timings = {"compile_s": 0.0, "train_s": 0.0, "test_s": 0.0}
 
     t0 = time.perf_counter()
-    abstract = jax.eval_shape(init_fn, keys)
+    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=shard),
+                            jax.eval_shape(init_fn, keys))
     learn_c = learn_fn.lower(abstract).compile()
+    eval_key_fn = jax.jit(jax.vmap(trainer.eval_key), out_shardings=shard)
     params = abstract.agent.actor_params
-    score_c = score_fn.lower(params, jax.eval_shape(jax.vmap(trainer.eval_key), abstract)).compile()
+    score_c = score_fn.lower(params, jax.eval_shape(eval_key_fn, abstract)).compile()
     metrics_path = run_dir / "metrics.jsonl"
     if resume:
         state, meta = checkpoint.restore(run_dir / CHECKPOINT, abstract)
-        state = jax.device_put(state)
+        state = jax.device_put(state, shard)
         evals_done, elapsed = meta["evals"], meta["wall_s"]
         timings = meta["timings"]
         _truncate_metrics(metrics_path, evals_done)
@@ -101,7 +117,7 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     t_loop = time.perf_counter()
     while evals_done < stop:
         state, learn_metrics = learn_c(state)
-        sums = score_c(state.agent.actor_params, jax.vmap(trainer.eval_key)(state))
+        sums = score_c(state.agent.actor_params, eval_key_fn(state))
         state, rec = record_fn(state, learn_metrics, sums)
         rows = _rows(cfg, rec, evals_done + 1, elapsed + time.perf_counter() - start_wall)
         evals_done += 1
@@ -127,12 +143,12 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
         return None
 
     t_test = time.perf_counter()
-    test_keys = jax.vmap(trainer.test_keys)(state)  # [seeds, batches]
+    test_keys = jax.jit(jax.vmap(trainer.test_keys), out_shardings=shard)(state)
     sums = sum(score_c(state.best_actor_params, test_keys[:, j]) for j in range(test_keys.shape[1]))
     test = jax.device_get(jax.vmap(trainer.test_record)(state, sums)._asdict())
     timings["test_s"] += time.perf_counter() - t_test
     wall = elapsed + time.perf_counter() - start_wall
-    summary = _summary(cfg, test, timings, wall, command)
+    summary = _summary(cfg, test, timings, wall, command, shard.mesh.devices.size)
     _write_json(run_dir / "summary.json", summary)
     return summary
 
@@ -147,7 +163,8 @@ def _progress(cfg: TrainConfig, evals_done: int):
                 desc=f"{cfg.task} x{cfg.seeds} seeds")
 
 
-def _summary(cfg: TrainConfig, test: dict, timings: dict, wall: float, command: str) -> dict:
+def _summary(cfg: TrainConfig, test: dict, timings: dict, wall: float, command: str,
+             devices: int) -> dict:
     seeds = []
     for i in range(cfg.seeds):
         seeds.append({
@@ -170,6 +187,7 @@ def _summary(cfg: TrainConfig, test: dict, timings: dict, wall: float, command: 
         "test_success_mean": round(float(np.mean(test["success"])), 4),
         "train_success_mean": round(float(np.mean(test["train_success"])), 4),
         "wall_s": round(wall, 1),
+        "devices": devices,
         "timings_s": {k: round(v, 1) for k, v in timings.items()},
         "seeds": seeds,
     }
