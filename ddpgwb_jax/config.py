@@ -10,7 +10,7 @@ import math
 from ddpgwb_jax.cli import apply_overrides
 from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES
 
-ALGOS = ("ddpgwb", "ddpgfd", "residual")
+ALGOS = ("ddpgwb", "ddpgfd", "residual", "her")
 PRESETS = ("fast", "paper", "quick")
 
 
@@ -41,7 +41,7 @@ class TrainConfig:
     """One training run of one algorithm on one task, over `seeds` independent seeds."""
 
     task: str = "stacking"  # stacking, block_cup or cup_cup
-    algo: str = "ddpgwb"  # ddpgwb, ddpgfd (DDPG w/ BC + Demo) or residual (Residual RL)
+    algo: str = "ddpgwb"  # ddpgwb, ddpgfd (DDPG w/ BC + Demo), residual (Residual RL) or her
     preset: str = "fast"  # fast (many envs per seed), paper (one env, the paper's schedule), quick
     seeds: int = 1  # independent seeds, vmapped in one program; seed i uses seed + i
     seed: int = 0  # first seed

@@ -50,7 +50,8 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
             action = jax.vmap(controller)(state.obs)
             nxt = jax.vmap(env.step)(state, action)
             tr = Transition(obs=state.obs, action=action, reward=nxt.reward,
-                            terminated=nxt.terminated, truncated=nxt.truncated, next_obs=nxt.obs)
+                            terminated=nxt.terminated, truncated=nxt.truncated, next_obs=nxt.obs,
+                            t=state.t)
             alive = ~done
             success = success | (alive & nxt.success)
             done = done | nxt.terminated | nxt.truncated

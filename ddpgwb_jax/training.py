@@ -20,6 +20,7 @@ from flax import struct
 
 from ddpgwb_jax.agent.ddpgwb import Agent, AgentState, make_agent
 from ddpgwb_jax.buffer import ReplayState, make_buffer
+from ddpgwb_jax import her
 from ddpgwb_jax.config import TrainConfig
 from ddpgwb_jax.demos import make_demos
 from ddpgwb_jax.evaluation import evaluate
@@ -121,8 +122,13 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
     if env is None:
         env, default_controllers = make_env_and_controllers(cfg)
         controllers = default_controllers if controllers is None else controllers
-    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo)
+    goal_offset = her.GOAL_OFFSET.get(cfg.task) if cfg.algo == "her" else None
+    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo, goal_offset)
     buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size)
+    sample = buffer.sample
+    if cfg.algo == "her":
+        sample = her.make_her_sampler(cfg.buffer_capacity, cfg.agent.batch_size, cfg.num_envs,
+                                      cfg.episode_length, goal_offset)
     demo = make_demos(cfg, env, controllers[0]) if cfg.algo == "ddpgfd" else None
     if demo is not None:  # agent rows of a mixed batch
         agent_buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size - demo.batch_size)
@@ -139,7 +145,7 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         example = Transition(
             obs=env_state.obs[0], action=jnp.zeros(env.act_dim), reward=env_state.reward[0],
             terminated=env_state.terminated[0], truncated=env_state.truncated[0],
-            next_obs=env_state.obs[0])
+            next_obs=env_state.obs[0], t=env_state.t[0])
         zero = jnp.int32(0)
         demos = None if demo is None else demo.collect(key_demo, buffer.init(example))
         return TrainState(agent=agent_state, replay=buffer.init(example), env_state=env_state,
@@ -156,7 +162,7 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         nxt = jax.vmap(env.step)(ts.env_state, actions)
         transition = Transition(obs=ts.env_state.obs, action=stored, reward=nxt.reward,
                                 terminated=nxt.terminated, truncated=nxt.truncated,
-                                next_obs=nxt.obs)
+                                next_obs=nxt.obs, t=ts.env_state.t)
         # Reset fully where an episode ended; the transition above keeps the true next state.
         done = nxt.terminated | nxt.truncated
         fresh = jax.vmap(env.reset)(jax.random.split(key_reset, n_envs))
@@ -171,7 +177,7 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         agent_state, replay, demos, key, active = carry
         key, key_sample, key_demo = jax.random.split(key, 3)
         if demo is None:
-            new_state, metrics = agent.update(agent_state, buffer.sample(replay, key_sample))
+            new_state, metrics = agent.update(agent_state, sample(replay, key_sample))
         else:  # every batch mixes demo and agent transitions in a fixed proportion
             batch = jax.tree.map(lambda d, x: jnp.concatenate([d, x]),
                                  demo.buffer.sample(demos, key_demo),

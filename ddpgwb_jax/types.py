@@ -14,3 +14,4 @@ class Transition(NamedTuple):
     terminated: jax.Array  # [] bool: s_{t+1} is terminal (no bootstrap)
     truncated: jax.Array  # [] bool: time limit at s_{t+1} (bootstrap)
     next_obs: jax.Array  # [obs_dim] s_{t+1}, the true next state (never a reset state)
+    t: jax.Array | None = None  # [] int32 step of s_t in its episode (HER finds futures by it)

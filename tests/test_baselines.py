@@ -61,3 +61,71 @@ def test_each_algo_trains_on_the_toy_env(algo):
         assert int(out.state.demos.size[0]) > 0
     else:
         assert float(out.curves.bc_mask[0, -1]) == 0  # residual RL clones nothing
+
+
+def _her_buffer(num_envs=2, lengths=((5, 3), (4, 4))):
+    """Interleaved episodes: env e's steps are num_envs slots apart, episode by episode.
+
+    Object 0's position encodes (env, episode, step) so a goal tells where it came from.
+    """
+    from ddpgwb_jax.buffer import ReplayState
+    from ddpgwb_jax.types import Transition
+
+    per_env = []
+    for e, eps in enumerate(lengths):
+        rows = []
+        for ep, n in enumerate(eps):
+            for t in range(n):
+                rows.append((e, ep, t, t == n - 1))
+        per_env.append(rows)
+    steps = min(len(r) for r in per_env)
+    obs, nxt, ts, term = [], [], [], []
+    for s in range(steps):
+        for e in range(num_envs):
+            env_i, ep, t, last = per_env[e][s]
+            o = np.zeros(20, np.float32)
+            o[8:11] = (env_i, ep, t)
+            o[14:17] = (9.0, 9.0, 9.0)
+            n = o.copy()
+            n[8:11] = (env_i, ep, t + 1)  # the achieved goal after this step
+            obs.append(o), nxt.append(n), ts.append(t), term.append(last)
+    k = len(obs)
+    data = Transition(obs=jnp.asarray(obs), action=jnp.zeros((k, 5)), reward=jnp.zeros(k),
+                      terminated=jnp.zeros(k, bool), truncated=jnp.asarray(term),
+                      next_obs=jnp.asarray(nxt), t=jnp.asarray(ts, jnp.int32))
+    return ReplayState(data=data, ptr=jnp.int32(0), size=jnp.int32(k)), k
+
+
+def test_her_goals_come_from_the_same_episodes_future_with_the_right_reward():
+    from ddpgwb_jax import her
+
+    replay, capacity = _her_buffer()
+    sample = jax.jit(her.make_her_sampler(capacity, 512, 2, 6, (0.0, 0.0, 0.0), future_p=0.8))
+    b = sample(replay, jax.random.key(0))
+    obs, goal = np.asarray(b.obs[:, :20]), np.asarray(b.obs[:, 20:])
+    desired = obs[:, 14:17]
+    relabelled = np.any(goal != desired, axis=1)
+    assert 0.2 < relabelled.mean() < 0.8  # at most future_p; fewer where no future is left
+    src = obs[relabelled, 8:11]
+    g = goal[relabelled]
+    assert np.all(g[:, 0] == src[:, 0]) and np.all(g[:, 1] == src[:, 1])  # same env, episode
+    assert np.all(g[:, 2] >= src[:, 2] + 1)  # a later achieved position (future)
+    achieved_next = np.asarray(b.next_obs[:, 8:11])
+    np.testing.assert_array_equal(np.asarray(b.reward),
+                                  np.all(np.isclose(achieved_next, goal), axis=1))
+    np.testing.assert_array_equal(np.asarray(b.terminated), np.asarray(b.reward) > 0)
+    np.testing.assert_array_equal(np.asarray(b.next_obs[:, 20:]), goal)
+
+
+def test_her_agent_updates_on_relabelled_batches(key):
+    from ddpgwb_jax import her
+
+    replay, capacity = _her_buffer()
+    sample = her.make_her_sampler(capacity, 64, 2, 6, her.GOAL_OFFSET["stacking"])
+    agent = make_agent(AgentConfig(hidden=16), 20, 5, [lambda o: jnp.zeros(5)], algo="her",
+                       goal_offset=her.GOAL_OFFSET["stacking"])
+    state = agent.init(key)
+    state, metrics = jax.jit(agent.update)(state, sample(replay, key))
+    assert np.isfinite(float(metrics["critic_loss"])) and float(metrics["bc_mask"]) == 0
+    action, stored = agent.explore(state, jnp.ones(20), 1.0, key)  # plain DDPG exploration
+    assert action.shape == (5,) and np.array_equal(action, stored)

@@ -57,6 +57,7 @@ def make_agent(
     act_dim: int,
     controllers: Sequence[Callable[[jax.Array], jax.Array]],
     algo: str = "ddpgwb",
+    goal_offset=None,
 ) -> Agent:
     """Builds the DDPGwB agent.
 
@@ -67,15 +68,27 @@ def make_agent(
       act_dim: action size.
       controllers: K >= 1 pure base controllers `obs [obs_dim] -> action [act_dim]` (ddpgfd
         uses none at learning time; residual adds the first to its policy).
-      algo: ddpgwb, ddpgfd or residual.
+      algo: ddpgwb, ddpgfd, residual or her.
+      goal_offset: her only: the task's goal offset from object 1 (see `ddpgwb_jax.her`); the
+        networks then see the observation with the goal appended, and `act`/`explore` append
+        the desired goal themselves.
 
     Returns:
       Agent(init, explore, act, update).
     """
     if not controllers:
         raise ValueError("DDPGwB needs at least one base controller")
-    if algo not in ("ddpgwb", "ddpgfd", "residual"):
-        raise ValueError(f"unknown algo {algo!r}; valid algos: ddpgwb, ddpgfd, residual")
+    if algo not in ("ddpgwb", "ddpgfd", "residual", "her"):
+        raise ValueError(f"unknown algo {algo!r}; valid algos: ddpgwb, ddpgfd, residual, her")
+    if algo == "her":
+        from ddpgwb_jax import her
+
+        def policy_input(obs):
+            return her.with_goal(obs, her.desired_goal(obs, goal_offset))
+
+        net_obs_dim = obs_dim + 3
+    else:
+        policy_input, net_obs_dim = (lambda obs: obs), obs_dim
     uses_base = algo == "ddpgwb"  # base actions in exploration, target and BC
     actor = Actor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden))
     critic = Critic(hidden=(cfg.hidden, cfg.hidden))
@@ -89,7 +102,7 @@ def make_agent(
 
     def init(key: jax.Array) -> AgentState:
         key_actor, key_critic = jax.random.split(key)
-        obs, act = jnp.zeros((obs_dim,)), jnp.zeros((act_dim,))
+        obs, act = jnp.zeros((net_obs_dim,)), jnp.zeros((act_dim,))
         actor_params = actor.init(key_actor, obs)
         critic_params = critic.init(key_critic, obs, act)
         return AgentState(actor_params, critic_params, actor_params, critic_params,
@@ -98,7 +111,7 @@ def make_agent(
 
     def act(actor_params, obs: jax.Array) -> jax.Array:
         """Noise-free policy (evaluation): mu(s), or clip(b(s) + mu(s)) for residual."""
-        mu = actor.apply(actor_params, obs)
+        mu = actor.apply(actor_params, policy_input(obs))
         if algo == "residual":
             return jnp.clip(controllers[0](obs) + mu, -1.0, 1.0)
         return mu
@@ -110,8 +123,8 @@ def make_agent(
         if algo == "residual":
             residual = jnp.clip(actor.apply(state.actor_params, obs) + noise, -1.0, 1.0)
             return jnp.clip(controllers[0](obs) + residual, -1.0, 1.0), residual
-        if algo == "ddpgfd":
-            action = jnp.clip(actor.apply(state.actor_params, obs) + noise, -1.0, 1.0)
+        if algo in ("ddpgfd", "her"):  # plain DDPG exploration
+            action = jnp.clip(actor.apply(state.actor_params, policy_input(obs)) + noise, -1, 1)
             return action, action
         # ddpgwb: Mixed Q-control
         base = base_actions(obs)  # [K, A]
@@ -132,7 +145,7 @@ def make_agent(
         next_actor = state.target_actor_params if cfg.target_actor else state.actor_params
         a_t = actor.apply(next_actor, batch.next_obs)
         q_t_actor = critic.apply(state.target_critic_params, batch.next_obs, a_t)
-        next_obs_k = jnp.broadcast_to(batch.next_obs[:, None], (*base_t.shape[:2], obs_dim))
+        next_obs_k = jnp.broadcast_to(batch.next_obs[:, None], (*base_t.shape[:2], net_obs_dim))
         q_t_base = critic.apply(state.target_critic_params, next_obs_k, base_t)
         target = jax.vmap(losses.bootstrap_target, in_axes=(0, 0, 0, 0, None, None))(
             batch.reward, batch.terminated, q_t_actor, q_t_base, cfg.gamma,
@@ -144,7 +157,7 @@ def make_agent(
                       allowed: jax.Array):
         a = actor.apply(actor_params, obs)
         q_a = critic.apply(critic_params, obs, a)
-        obs_k = jnp.broadcast_to(obs[:, None], (*guide.shape[:2], obs_dim))
+        obs_k = jnp.broadcast_to(obs[:, None], (*guide.shape[:2], net_obs_dim))
         # Only allowed rows may clone (DDPGfD: demo transitions); others never beat mu(s).
         q_g = jnp.where(allowed[:, None], critic.apply(critic_params, obs_k, guide), -jnp.inf)
         bc_on = cfg.bc_filter and algo != "residual"

@@ -1,0 +1,82 @@
+"""Hindsight Experience Replay (Andrychowicz et al. 2017) on the device replay buffer.
+
+The goal is where the moved object (object 0) must end up: object 1's position plus a per-task
+offset (on top of the purple cube; on the bottom of the cup). The policy and the critic see the
+observation with the goal appended. `future` relabelling: with probability `future_p` a sampled
+transition's goal becomes the object's position at a later step of the same episode, and the
+sparse reward is recomputed for it (1 within `GOAL_TOLERANCE` of the goal).
+
+Consecutive steps of one env lie `num_envs` slots apart in the buffer (the collector writes
+[collect_steps, num_envs] blocks in time order), and each transition stores its step index in
+the episode, so a candidate k steps ahead belongs to the same episode exactly when its step
+index is k more and it was written after the sampled one.
+"""
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from ddpgwb_jax.buffer import ReplayState
+from ddpgwb_jax.types import Transition
+
+ACHIEVED = slice(8, 11)  # object 0 position in the 20-D observation
+TARGET = slice(14, 17)  # object 1 position
+GOAL_OFFSET = {"stacking": (0.0, 0.0, 0.05), "block_cup": (0.0, 0.0, -0.035),
+               "cup_cup": (0.0, 0.0, 0.015)}
+GOAL_TOLERANCE = 0.02
+
+
+def desired_goal(obs: jax.Array, offset) -> jax.Array:
+    """[..., 20] -> [..., 3] where object 0 should go."""
+    return obs[..., TARGET] + jnp.asarray(offset, obs.dtype)
+
+
+def with_goal(obs: jax.Array, goal: jax.Array) -> jax.Array:
+    return jnp.concatenate([obs, goal], axis=-1)
+
+
+def goal_reward(next_obs: jax.Array, goal: jax.Array) -> jax.Array:
+    return (jnp.linalg.norm(next_obs[..., ACHIEVED] - goal, axis=-1) < GOAL_TOLERANCE).astype(
+        jnp.float32)
+
+
+def make_her_sampler(capacity: int, batch_size: int, num_envs: int, horizon: int,
+                     offset, future_p: float = 0.8) -> Callable[[ReplayState, jax.Array], Transition]:
+    """Builds `sample(replay, key) -> batch` of goal-conditioned, relabelled transitions.
+
+    Args:
+      capacity: buffer slots.
+      batch_size: transitions per batch.
+      num_envs: envs per seed (the stride between an env's consecutive steps).
+      horizon: episode length (the furthest a future goal can lie).
+      offset: the task's goal offset from object 1.
+      future_p: probability of relabelling with a future achieved goal.
+
+    Returns:
+      The sampler; batches have observations [B, 23] (goal appended) and recomputed rewards.
+    """
+
+    def sample(replay: ReplayState, key: jax.Array) -> Transition:
+        key_idx, key_k, key_p = jax.random.split(key, 3)
+        n_filled = jnp.maximum(replay.size, 1)
+        # Slots in write order: slot 0 is the oldest when the buffer has wrapped.
+        oldest = jnp.where(replay.size == capacity, replay.ptr, 0)
+        age = jax.random.randint(key_idx, (batch_size,), 0, n_filled)  # position in write order
+        idx = (oldest + age) % capacity
+        k = jax.random.randint(key_k, (batch_size,), 0, horizon)
+        later = age + k * num_envs
+        j = (oldest + jnp.minimum(later, n_filled - 1)) % capacity
+        data = replay.data
+        same_episode = (later < n_filled) & (data.t[j] == data.t[idx] + k)
+        relabel = same_episode & (jax.random.uniform(key_p, (batch_size,)) < future_p)
+        obs, next_obs = data.obs[idx], data.next_obs[idx]
+        goal = jnp.where(relabel[:, None], data.next_obs[j][:, ACHIEVED],
+                         desired_goal(obs, offset))
+        reward = goal_reward(next_obs, goal)
+        failed = data.terminated[idx] & (data.reward[idx] == 0)  # e.g. a tipped cup
+        return Transition(obs=with_goal(obs, goal), action=data.action[idx], reward=reward,
+                          terminated=(reward > 0) | failed, truncated=data.truncated[idx],
+                          next_obs=with_goal(next_obs, goal), t=data.t[idx])
+
+    return sample
