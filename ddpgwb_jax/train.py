@@ -53,7 +53,7 @@ def parse_args(argv: list[str]) -> tuple[TrainConfig, Path, bool]:
     if run_dir.exists() and any(run_dir.iterdir()):
         raise ValueError(f"run directory {run_dir} is not empty; pass resume={run_dir} to continue "
                          "it or another run_dir=")
-    if not run_dir.parent.exists():
+    if cfg.run_dir and not run_dir.parent.exists():  # the default runs/ is created
         raise FileNotFoundError(f"parent folder of run_dir does not exist: {run_dir.parent}")
     return cfg, run_dir, False
 

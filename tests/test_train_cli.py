@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -61,6 +62,14 @@ def test_run_directories_are_checked(tmp_path):
         parse_args([f"resume={tmp_path / 'r'}", "seeds=3"])
     cfg, run_dir, resuming = parse_args([f"resume={tmp_path / 'r'}", "progress=false"])
     assert resuming and run_dir == tmp_path / "r" and cfg.progress is False
+
+
+def test_default_run_directory_needs_no_existing_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a fresh checkout has no runs/ yet
+    cfg, run_dir, resuming = parse_args(["preset=quick"])
+    assert run_dir.parent == Path("runs") and not resuming
+    with pytest.raises(FileNotFoundError, match="parent folder of run_dir does not exist"):
+        parse_args(["run_dir=missing/run"])
 
 
 def test_cli_error_is_one_line_nonzero_and_writes_nothing(tmp_path):
