@@ -28,25 +28,16 @@ def _coerce(kind: type, raw: str, key: str) -> Any:
         raise ValueError(f"bad value {raw!r} for {key}: expected {kind.__name__}") from None
 
 
-def field_names(cls_or_obj, prefix: str = "") -> list[str]:
-    """All settable keys of a (nested) config dataclass, dotted for nested ones."""
+def field_names(cfg, prefix: str = "") -> list[str]:
+    """All settable keys of a (nested) config dataclass instance, dotted for nested ones."""
     names = []
-    for f in dataclasses.fields(cls_or_obj):
-        value = getattr(cls_or_obj, f.name) if not isinstance(cls_or_obj, type) else None
-        default = value if value is not None else _default(f)
-        if dataclasses.is_dataclass(default):
-            names += field_names(default, f"{prefix}{f.name}.")
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            names += field_names(value, f"{prefix}{f.name}.")
         else:
             names.append(prefix + f.name)
     return names
-
-
-def _default(f: dataclasses.Field) -> Any:
-    if f.default is not dataclasses.MISSING:
-        return f.default
-    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-        return f.default_factory()  # type: ignore[misc]
-    return None
 
 
 def _set(cfg: Any, key: str, raw: str, full_key: str) -> Any:

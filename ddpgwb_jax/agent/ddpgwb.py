@@ -145,8 +145,12 @@ def make_agent(
         next_actor = state.target_actor_params if cfg.target_actor else state.actor_params
         a_t = actor.apply(next_actor, batch.next_obs)
         q_t_actor = critic.apply(state.target_critic_params, batch.next_obs, a_t)
-        next_obs_k = jnp.broadcast_to(batch.next_obs[:, None], (*base_t.shape[:2], net_obs_dim))
-        q_t_base = critic.apply(state.target_critic_params, next_obs_k, base_t)
+        if uses_base:
+            next_obs_k = jnp.broadcast_to(batch.next_obs[:, None],
+                                          (*base_t.shape[:2], net_obs_dim))
+            q_t_base = critic.apply(state.target_critic_params, next_obs_k, base_t)
+        else:  # plain DDPG target: no critic pass over base actions
+            q_t_base = jnp.zeros(base_t.shape[:2])
         target = jax.vmap(losses.bootstrap_target, in_axes=(0, 0, 0, 0, None, None))(
             batch.reward, batch.terminated, q_t_actor, q_t_base, cfg.gamma,
             cfg.base_bootstrap and uses_base)
