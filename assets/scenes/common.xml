@@ -11,7 +11,7 @@
     <flag eulerdamp="disable"/>
   </option>
   <visual>
-    <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3"/>
+    <headlight diffuse="0.3 0.3 0.3" ambient="0.25 0.25 0.25" specular="0 0 0"/>
     <global offwidth="640" offheight="480"/>
   </visual>
   <default>
@@ -22,7 +22,7 @@
     </default>
   </default>
   <worldbody>
-    <light name="top" pos="0.55 0 1.5" dir="0 0 -1" directional="true"/>
+    <light name="top" pos="0.55 0 1.5" dir="0 0 -1" directional="true" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
     <!-- The collision surface of the table is a plane; the box below it is only for looks. -->
     <geom name="table" type="plane" size="0.6 0.6 0.01" pos="0.55 0 0" contype="0" conaffinity="1"
           friction="0.8 0.01 0.001" rgba="0.75 0.7 0.62 1"/>
