@@ -11,6 +11,7 @@ from ddpgwb_jax.cli import apply_overrides
 from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES
 
 ALGOS = ("ddpgwb", "ddpgfd", "residual", "her")
+OBS_KINDS = ("state", "image")
 PRESETS = ("fast", "paper", "quick")
 
 
@@ -63,6 +64,9 @@ class TrainConfig:
     demo_episodes: int = 500  # ddpgfd: successful base-controller episodes in the demo buffer
     demo_attempts: int = 2000  # ddpgfd: base-controller episodes run (at once) to find them
     demo_fraction: float = 0.125  # ddpgfd: share of every batch drawn from the demos
+    obs: str = "state"  # what the actor sees: state (20-D) or image (two views + proprio)
+    image_size: int = 128  # obs=image: height and width of each view in pixels
+    render_slots: int = 16  # obs=image: truncations per batch whose next frames are rendered
     agent: AgentConfig = AgentConfig()
 
     # Derived sizes: read-only, never written back.
@@ -126,6 +130,12 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"devices must be 'all' or a positive count, got {cfg.devices!r}")
     if not 0 < cfg.demo_fraction < 1:
         raise ValueError(f"demo_fraction must lie in (0, 1), got {cfg.demo_fraction}")
+    if cfg.obs not in OBS_KINDS:
+        raise ValueError(f"unknown obs {cfg.obs!r}; valid obs: {', '.join(OBS_KINDS)}")
+    if cfg.obs == "image" and cfg.algo != "ddpgwb":
+        raise ValueError(f"obs=image runs with algo=ddpgwb only, not {cfg.algo}")
+    if cfg.image_size < 8 or cfg.render_slots < 1:
+        raise ValueError("image_size must be at least 8 and render_slots positive")
     if cfg.update_ratio <= 0 or cfg.stop_after < 0 or cfg.seed < 0:
         raise ValueError("update_ratio must be positive; stop_after and seed must be >= 0")
     a = cfg.agent

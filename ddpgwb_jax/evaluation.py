@@ -38,6 +38,7 @@ def evaluate(
     num_episodes: int,
     max_steps: int | None = None,
     step_limit: jax.Array | int | None = None,
+    render: Callable | None = None,
 ) -> EvalMetrics:
     """Runs `num_episodes` episodes of `policy` in `env`, all at once; pure and jit-able.
 
@@ -52,6 +53,7 @@ def evaluate(
       max_steps: scan length (static); defaults to the env's episode length.
       step_limit: episodes also end after this many steps; may be traced, so runs with
         different limits up to `max_steps` share one compile. Defaults to `max_steps`.
+      render: image policies: `mjx.Data -> frames`; the policy is then `(obs, frames) -> action`.
 
     Returns:
       EvalMetrics with a leading [num_episodes] axis.
@@ -65,7 +67,11 @@ def evaluate(
 
     def body(carry, _):
         state, done, success, misbehaved, steps, ret = carry
-        state = jax.vmap(env.step)(state, jax.vmap(policy)(state.obs))
+        if render is None:
+            action = jax.vmap(policy)(state.obs)
+        else:
+            action = jax.vmap(policy)(state.obs, jax.vmap(render)(state.data))
+        state = jax.vmap(env.step)(state, action)
         live = ~done
         ret = ret + jnp.where(live, state.reward, 0.0)
         steps = steps + live.astype(jnp.int32)

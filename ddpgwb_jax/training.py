@@ -24,6 +24,8 @@ from ddpgwb_jax import her
 from ddpgwb_jax.config import TrainConfig
 from ddpgwb_jax.demos import make_demos
 from ddpgwb_jax.evaluation import evaluate
+from ddpgwb_jax.frame_buffer import make_frame_buffer
+from ddpgwb_jax.render import make_renderer, render_from_qpos
 from ddpgwb_jax.types import Transition
 
 
@@ -42,6 +44,7 @@ class TrainState:
     evals: jax.Array  # [] int32 evaluation periods done
     best_actor_params: object
     best_success: jax.Array  # [] float32 best evaluation success so far (-1 before the first)
+    frames: jax.Array | None = None  # obs=image: uint8 [num_envs, views, H, W, 3] current frames
 
 
 class PeriodRecord(NamedTuple):
@@ -123,8 +126,19 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         env, default_controllers = make_env_and_controllers(cfg)
         controllers = default_controllers if controllers is None else controllers
     goal_offset = her.GOAL_OFFSET.get(cfg.task) if cfg.algo == "her" else None
-    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo, goal_offset)
-    buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size)
+    image = cfg.obs == "image"
+    render_data = None
+    if image:
+        renderer = make_renderer(env.mj_model, height=cfg.image_size, width=cfg.image_size)
+        render_data = renderer.render
+        image_shape = (len(renderer.cameras), cfg.image_size, cfg.image_size, 3)
+        buffer = make_frame_buffer(cfg.buffer_capacity, cfg.agent.batch_size, cfg.num_envs,
+                                   render_from_qpos(env.mjx_model, renderer), cfg.render_slots)
+    else:
+        image_shape = None
+        buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size)
+    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo, goal_offset,
+                       image_shape)
     sample = buffer.sample
     if cfg.algo == "her":
         sample = her.make_her_sampler(cfg.buffer_capacity, cfg.agent.batch_size, cfg.num_envs,
@@ -142,33 +156,39 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         key, key_agent, key_env, key_demo = jax.random.split(key, 4)
         agent_state = agent.init(key_agent)
         env_state = jax.vmap(env.reset)(jax.random.split(key_env, n_envs))
+        frames = jax.vmap(render_data)(env_state.data) if image else None
         example = Transition(
             obs=env_state.obs[0], action=jnp.zeros(env.act_dim), reward=env_state.reward[0],
             terminated=env_state.terminated[0], truncated=env_state.truncated[0],
-            next_obs=env_state.obs[0], t=env_state.t[0])
+            next_obs=env_state.obs[0], t=env_state.t[0],
+            frames=frames[0] if image else None,
+            next_qpos=env_state.data.qpos[0] if image else None)
         zero = jnp.int32(0)
         demos = None if demo is None else demo.collect(key_demo, buffer.init(example))
         return TrainState(agent=agent_state, replay=buffer.init(example), env_state=env_state,
                           demos=demos,
                           key=key, env_steps=zero, episodes=zero, successes=zero, evals=zero,
                           best_actor_params=agent_state.actor_params,
-                          best_success=jnp.float32(-1.0))
+                          best_success=jnp.float32(-1.0), frames=frames)
 
     def collect_step(ts: TrainState, _):
         key, key_act, key_reset = jax.random.split(ts.key, 3)
         eps = epsilon(ts.env_steps)
-        actions, stored = jax.vmap(agent.explore, in_axes=(None, 0, None, 0))(
-            ts.agent, ts.env_state.obs, eps, jax.random.split(key_act, n_envs))
+        actions, stored = jax.vmap(agent.explore, in_axes=(None, 0, None, 0, 0))(
+            ts.agent, ts.env_state.obs, eps, jax.random.split(key_act, n_envs), ts.frames)
         nxt = jax.vmap(env.step)(ts.env_state, actions)
         transition = Transition(obs=ts.env_state.obs, action=stored, reward=nxt.reward,
                                 terminated=nxt.terminated, truncated=nxt.truncated,
-                                next_obs=nxt.obs, t=ts.env_state.t)
+                                next_obs=nxt.obs, t=ts.env_state.t, frames=ts.frames,
+                                next_qpos=nxt.data.qpos if image else None)
         # Reset fully where an episode ended; the transition above keeps the true next state.
         done = nxt.terminated | nxt.truncated
         fresh = jax.vmap(env.reset)(jax.random.split(key_reset, n_envs))
         env_state = jax.tree.map(
             lambda f, x: jnp.where(done.reshape(-1, *([1] * (x.ndim - 1))), f, x), fresh, nxt)
-        ts = ts.replace(env_state=env_state, key=key, env_steps=ts.env_steps + n_envs,
+        # One render per env step: of the state each env acts from next (fresh where reset).
+        frames = jax.vmap(render_data)(env_state.data) if image else None
+        ts = ts.replace(env_state=env_state, frames=frames, key=key, env_steps=ts.env_steps + n_envs,
                         episodes=ts.episodes + jnp.sum(done),
                         successes=ts.successes + jnp.sum(done & nxt.success))
         return ts, transition
@@ -191,7 +211,7 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         # COLLECT
         ts, transitions = jax.lax.scan(collect_step, ts, None, length=n_collect)
         flat = jax.tree.map(lambda x: x.reshape(n_collect * n_envs, *x.shape[2:]), transitions)
-        replay = buffer.add(ts.replay, flat)
+        replay = buffer.add(ts.replay, flat, ts.frames) if image else buffer.add(ts.replay, flat)
         # UPDATE
         active = jnp.where(buffer.can_sample(replay), n_updates, 0)
         if cfg.warmup_ramp:
@@ -209,7 +229,8 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
 
     def score(actor_params, key: jax.Array) -> jax.Array:
         """Noise-free test of `eval_episodes` episodes -> [3] success, steps, misbehaviour sums."""
-        m = evaluate(lambda obs: agent.act(actor_params, obs), env, key, cfg.eval_episodes)
+        m = evaluate(lambda *obs: agent.act(actor_params, *obs), env, key, cfg.eval_episodes,
+                     render=render_data)
         steps = jnp.sum(jnp.where(m.success, m.steps, 0)).astype(jnp.float32)
         return jnp.stack([jnp.sum(m.success), steps, jnp.sum(m.misbehaviour)]).astype(jnp.float32)
 

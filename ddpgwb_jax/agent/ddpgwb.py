@@ -23,7 +23,7 @@ import optax
 from flax import struct
 
 from ddpgwb_jax.agent import losses
-from ddpgwb_jax.agent.networks import Actor, Critic
+from ddpgwb_jax.agent.networks import Actor, Critic, ImageActor
 from ddpgwb_jax.config import AgentConfig
 from ddpgwb_jax.types import Transition
 
@@ -58,6 +58,7 @@ def make_agent(
     controllers: Sequence[Callable[[jax.Array], jax.Array]],
     algo: str = "ddpgwb",
     goal_offset=None,
+    image_shape: tuple[int, ...] | None = None,
 ) -> Agent:
     """Builds the DDPGwB agent.
 
@@ -72,6 +73,10 @@ def make_agent(
       goal_offset: her only: the task's goal offset from object 1 (see `ddpgwb_jax.her`); the
         networks then see the observation with the goal appended, and `act`/`explore` append
         the desired goal themselves.
+      image_shape: image policies only: (views, height, width, 3) of the uint8 frames the actor
+        sees (with the proprioception at the head of obs); the critic and the base controllers
+        keep the state. `act`, `explore` then take the frames and batches carry `frames` and
+        `next_frames`.
 
     Returns:
       Agent(init, explore, act, update).
@@ -89,8 +94,19 @@ def make_agent(
         net_obs_dim = obs_dim + 3
     else:
         policy_input, net_obs_dim = (lambda obs: obs), obs_dim
+    if image_shape is not None and algo != "ddpgwb":
+        raise ValueError(f"image observations are supported for ddpgwb, not {algo}")
     uses_base = algo == "ddpgwb"  # base actions in exploration, target and BC
-    actor = Actor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden))
+    if image_shape is None:
+        actor = Actor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden))
+    else:
+        actor = ImageActor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden))
+
+    def pi(actor_params, net_obs: jax.Array, frames: jax.Array | None) -> jax.Array:
+        """mu from the network's input: the state (with HER's goal), or frames + proprio."""
+        if image_shape is None:
+            return actor.apply(actor_params, net_obs)
+        return actor.apply(actor_params, frames, net_obs)
     critic = Critic(hidden=(cfg.hidden, cfg.hidden))
     actor_opt, critic_opt = optax.adam(cfg.actor_lr), optax.adam(cfg.critic_lr)
 
@@ -103,20 +119,24 @@ def make_agent(
     def init(key: jax.Array) -> AgentState:
         key_actor, key_critic = jax.random.split(key)
         obs, act = jnp.zeros((net_obs_dim,)), jnp.zeros((act_dim,))
-        actor_params = actor.init(key_actor, obs)
+        if image_shape is None:
+            actor_params = actor.init(key_actor, obs)
+        else:
+            actor_params = actor.init(key_actor, jnp.zeros(image_shape, jnp.uint8), obs)
         critic_params = critic.init(key_critic, obs, act)
         return AgentState(actor_params, critic_params, actor_params, critic_params,
                           actor_opt.init(actor_params), critic_opt.init(critic_params),
                           jnp.int32(0))
 
-    def act(actor_params, obs: jax.Array) -> jax.Array:
+    def act(actor_params, obs: jax.Array, frames: jax.Array | None = None) -> jax.Array:
         """Noise-free policy (evaluation): mu(s), or clip(b(s) + mu(s)) for residual."""
-        mu = actor.apply(actor_params, policy_input(obs))
+        mu = pi(actor_params, policy_input(obs), frames)
         if algo == "residual":
             return jnp.clip(controllers[0](obs) + mu, -1.0, 1.0)
         return mu
 
-    def explore(state: AgentState, obs: jax.Array, epsilon: jax.Array, key: jax.Array):
+    def explore(state: AgentState, obs: jax.Array, epsilon: jax.Array, key: jax.Array,
+                frames: jax.Array | None = None):
         """One observation [obs_dim] -> (env action, stored action), both [act_dim]."""
         key_mix, key_member, key_noise = jax.random.split(key, 3)
         noise = cfg.noise_std * jax.random.normal(key_noise, (act_dim,))
@@ -124,11 +144,11 @@ def make_agent(
             residual = jnp.clip(actor.apply(state.actor_params, obs) + noise, -1.0, 1.0)
             return jnp.clip(controllers[0](obs) + residual, -1.0, 1.0), residual
         if algo in ("ddpgfd", "her"):  # plain DDPG exploration
-            action = jnp.clip(actor.apply(state.actor_params, policy_input(obs)) + noise, -1, 1)
+            action = jnp.clip(pi(state.actor_params, policy_input(obs), frames) + noise, -1, 1)
             return action, action
         # ddpgwb: Mixed Q-control
         base = base_actions(obs)  # [K, A]
-        mu = actor.apply(state.actor_params, obs)
+        mu = pi(state.actor_params, obs, frames)
         greedy = mu
         if cfg.mixed_q:
             candidates = jnp.concatenate([mu[None], base])  # [K + 1, A]
@@ -143,7 +163,7 @@ def make_agent(
     def critic_loss_fn(critic_params, state: AgentState, batch: Transition, base_t: jax.Array):
         q_tm1 = critic.apply(critic_params, batch.obs, batch.action)
         next_actor = state.target_actor_params if cfg.target_actor else state.actor_params
-        a_t = actor.apply(next_actor, batch.next_obs)
+        a_t = pi(next_actor, batch.next_obs, batch.next_frames)
         q_t_actor = critic.apply(state.target_critic_params, batch.next_obs, a_t)
         if uses_base:
             next_obs_k = jnp.broadcast_to(batch.next_obs[:, None],
@@ -157,9 +177,9 @@ def make_agent(
         loss = losses.critic_loss(q_tm1, target)
         return loss, {"critic_loss": loss, "q": jnp.mean(q_tm1), "target": jnp.mean(target)}
 
-    def actor_loss_fn(actor_params, critic_params, obs: jax.Array, guide: jax.Array,
-                      allowed: jax.Array):
-        a = actor.apply(actor_params, obs)
+    def actor_loss_fn(actor_params, critic_params, obs: jax.Array, frames: jax.Array | None,
+                      guide: jax.Array, allowed: jax.Array):
+        a = pi(actor_params, obs, frames)
         q_a = critic.apply(critic_params, obs, a)
         obs_k = jnp.broadcast_to(obs[:, None], (*guide.shape[:2], net_obs_dim))
         # Only allowed rows may clone (DDPGfD: demo transitions); others never beat mu(s).
@@ -191,7 +211,7 @@ def make_agent(
         c_updates, critic_opt_state = critic_opt.update(c_grads, state.critic_opt_state)
         critic_params = optax.apply_updates(state.critic_params, c_updates)
         (_, a_metrics), a_grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(
-            state.actor_params, critic_params, batch.obs, base_tm1, allowed)
+            state.actor_params, critic_params, batch.obs, batch.frames, base_tm1, allowed)
         a_updates, actor_opt_state = actor_opt.update(a_grads, state.actor_opt_state)
         actor_params = optax.apply_updates(state.actor_params, a_updates)
         new_state = AgentState(

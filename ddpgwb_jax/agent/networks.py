@@ -35,3 +35,48 @@ class Critic(nn.Module):
         for h in self.hidden:
             x = nn.relu(nn.Dense(h)(x))
         return nn.sigmoid(nn.Dense(1)(x))[..., 0]
+
+
+def spatial_softmax(features: jax.Array) -> jax.Array:
+    """Expected image coordinates of each channel's softmax over pixels (Levine et al. 2016).
+
+    Args:
+      features: [..., H, W, C] activations.
+
+    Returns:
+      [..., 2 * C] keypoints: (x, y) per channel, in [-1, 1] (x to the right, y down the image).
+    """
+    *lead, h, w, c = features.shape
+    flat = features.reshape(*lead, h * w, c)
+    attention = jax.nn.softmax(flat, axis=-2)  # over pixels, per channel
+    ys, xs = jnp.meshgrid(jnp.linspace(-1.0, 1.0, h), jnp.linspace(-1.0, 1.0, w), indexing="ij")
+    x = jnp.einsum("...pc,p->...c", attention, xs.reshape(-1))
+    y = jnp.einsum("...pc,p->...c", attention, ys.reshape(-1))
+    return jnp.concatenate([x, y], axis=-1)
+
+
+class ImageActor(nn.Module):
+    """mu(images, proprio) (SPEC §3): one CNN shared by all views, spatial-softmax keypoints.
+
+    Each view goes through 3 conv layers (3x3, stride 1, `channels` filters, ReLU), then a
+    channel-wise spatial softmax gives 2 * channels keypoint coordinates; the views' keypoints and
+    the proprioception feed the same MLP as the state actor.
+    """
+
+    act_dim: int = 5
+    hidden: Sequence[int] = (256, 256)
+    channels: int = 8
+    proprio_dim: int = 8  # leading entries of the state observation: hand pose, opening, force
+
+    @nn.compact
+    def __call__(self, frames: jax.Array, obs: jax.Array) -> jax.Array:
+        """frames: uint8 [..., V, H, W, 3]; obs: [..., obs_dim] (only the proprioception is used)."""
+        *lead, v, h, w, _ = frames.shape
+        x = frames.reshape(-1, h, w, 3).astype(jnp.float32) / 255.0
+        for _ in range(3):
+            x = nn.relu(nn.Conv(self.channels, (3, 3), strides=1, padding="VALID")(x))
+        keypoints = spatial_softmax(x).reshape(*lead, v * 2 * self.channels)
+        x = jnp.concatenate([keypoints, obs[..., : self.proprio_dim]], axis=-1)
+        for size in self.hidden:
+            x = nn.relu(nn.Dense(size)(x))
+        return jnp.tanh(nn.Dense(self.act_dim)(x))

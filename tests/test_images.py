@@ -1,0 +1,136 @@
+"""Image policies: frame buffer bookkeeping, spatial-softmax keypoints, image actor, a train step."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ddpgwb_jax import config
+from ddpgwb_jax.agent.networks import ImageActor, spatial_softmax
+from ddpgwb_jax.frame_buffer import make_frame_buffer
+from ddpgwb_jax.training import make_train
+from ddpgwb_jax.types import Transition
+
+FRAME = (2, 2, 2, 3)
+
+
+def _frame(ids):
+    """uint8 frames [..., *FRAME] that encode integer ids in two bytes."""
+    ids = jnp.asarray(ids, jnp.int32)
+    f = jnp.zeros((*ids.shape, *FRAME), jnp.uint8)
+    f = f.at[..., 0, 0, 0, 0].set((ids % 256).astype(jnp.uint8))
+    return f.at[..., 0, 0, 0, 1].set((ids // 256).astype(jnp.uint8))
+
+
+def _frame_id(frames):
+    f = np.asarray(frames).astype(np.int64)
+    return f[..., 0, 0, 0, 0] + 256 * f[..., 0, 0, 0, 1]
+
+
+def _stream(num_envs, steps, seed=0):
+    """Blocks of transitions of a fake env whose state ids are unique; random episode ends.
+
+    Returns a list of (items, head) to add: obs / next_obs hold the state ids; the frames of a
+    transition show its obs id; next_qpos holds the id of the true next state.
+    """
+    rng = np.random.default_rng(seed)
+    next_id = num_envs
+    current = np.arange(num_envs)
+    blocks = []
+    for _ in range(steps):
+        nxt = np.arange(next_id, next_id + num_envs)
+        next_id += num_envs
+        ends = rng.random(num_envs) < 0.3
+        terminated = ends & (rng.random(num_envs) < 0.5)
+        truncated = ends & ~terminated
+        items = Transition(
+            obs=jnp.asarray(current, jnp.float32)[:, None], action=jnp.zeros((num_envs, 1)),
+            reward=jnp.zeros(num_envs), terminated=jnp.asarray(terminated),
+            truncated=jnp.asarray(truncated), next_obs=jnp.asarray(nxt, jnp.float32)[:, None],
+            frames=_frame(current), next_qpos=jnp.asarray(nxt, jnp.float32)[:, None])
+        reset = np.arange(next_id, next_id + num_envs)
+        next_id += num_envs
+        current = np.where(ends, reset, nxt)
+        blocks.append((items, _frame(current)))
+    return blocks
+
+
+@pytest.mark.parametrize("steps", [3, 11])  # before and after the ring wraps (capacity 8 x 3)
+def test_frame_buffer_next_frames_are_true_next_states(steps):
+    num_envs, batch = 3, 16
+    render_qpos = lambda q: _frame(q[0].astype(jnp.int32))  # noqa: E731
+    buf = make_frame_buffer(25, batch, num_envs, render_qpos, render_slots=batch)
+    assert buf.capacity == 24
+    blocks = _stream(num_envs, steps)
+    state = buf.init(jax.tree.map(lambda x: x[0], blocks[0][0]))
+    add, sample = jax.jit(buf.add), jax.jit(buf.sample)
+    for items, head in blocks:
+        state = add(state, items, head)
+    assert int(state.size) == min(steps * num_envs, 24)
+    for i in range(5):
+        b = sample(state, jax.random.key(i))
+        np.testing.assert_array_equal(_frame_id(b.frames), np.asarray(b.obs[:, 0]))
+        live = ~np.asarray(b.terminated)  # after a termination no bootstrap reads s_{t+1}
+        assert live.sum() > 3
+        np.testing.assert_array_equal(_frame_id(b.next_frames)[live],
+                                      np.asarray(b.next_obs[live, 0]))
+
+
+def test_frame_buffer_rejects_partial_blocks():
+    buf = make_frame_buffer(12, 4, 3, lambda q: _frame(0))
+    items, head = _stream(3, 1)[0]
+    state = buf.init(jax.tree.map(lambda x: x[0], items))
+    with pytest.raises(ValueError, match="whole blocks"):
+        buf.add(state, jax.tree.map(lambda x: x[:2], items), head)
+
+
+def test_spatial_softmax_finds_a_bright_spot():
+    h, w = 24, 32
+    for row, col in [(3, 5), (12, 28), (20, 16)]:
+        img = jnp.zeros((h, w, 2)).at[row, col, 0].set(30.0).at[h - 1 - row, w - 1 - col, 1].set(30.0)
+        kp = np.asarray(spatial_softmax(img))
+        x_expected = -1 + 2 * col / (w - 1)
+        y_expected = -1 + 2 * row / (h - 1)
+        np.testing.assert_allclose(kp[[0, 2]], [x_expected, y_expected], atol=1e-3)
+        np.testing.assert_allclose(kp[[1, 3]], [-x_expected, -y_expected], atol=1e-3)
+
+
+def test_image_actor_shapes_and_range():
+    net = ImageActor(act_dim=5, hidden=(32, 32))
+    frames = jnp.asarray(np.random.default_rng(0).integers(0, 255, (4, 2, 20, 20, 3)), jnp.uint8)
+    obs = jnp.ones((4, 20))
+    params = net.init(jax.random.key(0), frames[0], obs[0])
+    conv = [k for k in params["params"] if k.startswith("Conv")]
+    assert len(conv) == 3 and params["params"]["Conv_0"]["kernel"].shape == (3, 3, 3, 8)
+    # the first MLP layer sees 2 views x 16 keypoints + 8 proprioception entries
+    assert params["params"]["Dense_0"]["kernel"].shape == (2 * 16 + 8, 32)
+    out = net.apply(params, frames, obs)
+    assert out.shape == (4, 5) and bool(jnp.all(jnp.abs(out) < 1))
+    # only the proprioception part of the state reaches the actor
+    np.testing.assert_allclose(net.apply(params, frames, obs.at[:, 8:].set(5.0)), out)
+
+
+def test_one_image_training_period():
+    cfg = config.resolve(["obs=image", "image_size=16", "num_envs=2", "collect_steps=2",
+                          "total_steps=40", "eval_every=20", "eval_episodes=2", "test_episodes=2",
+                          "agent.batch_size=8", "agent.hidden=16", "episode_length=6",
+                          "render_slots=4", "warmup_ramp=false"])
+    trainer = make_train(cfg)
+    ts = jax.jit(trainer.init)(jax.random.key(0))
+    assert ts.frames.shape == (2, 2, 16, 16, 3) and ts.frames.dtype == jnp.uint8
+    assert ts.replay.replay.data.frames.dtype == jnp.uint8
+    assert ts.replay.replay.data.next_frames is None  # each frame is stored once
+    new, rec = jax.jit(trainer.run_period)(ts)
+    assert int(new.replay.size) == 20 and int(new.agent.steps) == 16
+    assert 0.0 <= float(rec.eval_success) <= 1.0 and np.isfinite(float(rec.critic_loss))
+    moved = jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), ts.agent.actor_params,
+                         new.agent.actor_params)
+    assert max(jax.tree.leaves(moved)) > 0
+    assert not np.array_equal(np.asarray(ts.frames), np.asarray(new.frames))
+
+
+def test_image_obs_needs_ddpgwb():
+    with pytest.raises(ValueError, match="obs=image runs with algo=ddpgwb only"):
+        config.resolve(["obs=image", "algo=her"])
+    with pytest.raises(ValueError, match="unknown obs 'pixels'"):
+        config.resolve(["obs=pixels"])
