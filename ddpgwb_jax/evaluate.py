@@ -4,7 +4,12 @@
   python -m ddpgwb_jax.evaluate task=all policy=all episodes=1000 out=results/base_controllers.json
 
 `task` and `policy` take a name or `all`; policies are the base controllers (default, base0,
-base1). With `out=` the figures are written as JSON with the card, date and command.
+base1) or a finished training run's directory (its best actor; `policy_seed=` picks the seed).
+With `out=` the figures are written as JSON with the card, date and command; with
+`video=clip.gif` (or .mp4) `video_episodes` episodes are rendered, both views side by side:
+
+  python -m ddpgwb_jax.evaluate task=stacking policy=default episodes=10 video=docs/base.gif
+  python -m ddpgwb_jax.evaluate policy=results/ddpgwb_stacking episodes=100 video=docs/ddpgwb.gif
 """
 
 from ddpgwb_jax import _xla
@@ -35,6 +40,9 @@ class EvaluateConfig:
     ensemble_length: int = 140  # step limit of base0 / base1 (the paper's ensemble experiment)
     out: str = ""  # JSON file to write; empty: print only
     chunk: int = 0  # episodes per compiled call (0: all at once); results are concatenated
+    policy_seed: int = 0  # a trained run's seed (0-based within its sweep)
+    video: str = ""  # .gif or .mp4 file to render episodes into; empty: no video
+    video_episodes: int = 2  # episodes in the video
 
 
 def parse_args(argv: list[str]) -> EvaluateConfig:
@@ -43,7 +51,21 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
     if cfg.task != "all" and cfg.task not in TASKS:
         raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASKS)}, all")
     if cfg.policy != "all" and cfg.policy not in VARIANTS:
-        raise ValueError(f"unknown policy {cfg.policy!r}; valid policies: {', '.join(VARIANTS)}, all")
+        if not Path(cfg.policy, "config.json").is_file():
+            raise ValueError(f"unknown policy {cfg.policy!r}; valid policies: "
+                             f"{', '.join(VARIANTS)}, all, or a training run's directory")
+        if not Path(cfg.policy, "policy.msgpack").is_file():
+            raise ValueError(f"{cfg.policy} holds no policy.msgpack: the run has not finished")
+        run_task = json.loads(Path(cfg.policy, "config.json").read_text())["task"]
+        if any(a.startswith("task=") for a in argv) and cfg.task != run_task:
+            raise ValueError(f"the run in {cfg.policy} trained on {run_task}, not {cfg.task}")
+        cfg = dataclasses.replace(cfg, task=run_task)
+    if cfg.video:
+        from ddpgwb_jax.video import check_path
+
+        check_path(cfg.video)
+        if "all" in (cfg.task, cfg.policy) or cfg.video_episodes < 1:
+            raise ValueError("a video needs one task, one policy and video_episodes >= 1")
     if min(cfg.episodes, cfg.episode_length, cfg.ensemble_length) < 1:
         raise ValueError("episodes, episode_length and ensemble_length must be positive")
     if cfg.chunk < 0 or (cfg.chunk and cfg.episodes % cfg.chunk):
@@ -84,6 +106,62 @@ def evaluate_controllers(task: str, variants, cfg: EvaluateConfig) -> dict:
     return out
 
 
+def make_policy(task: str, policy: str, cfg: EvaluateConfig):
+    """(env, policy fn, whether it takes frames) for a base controller or a trained run."""
+    from ddpgwb_jax.controllers import make_controller
+    from ddpgwb_jax.envs import EnvConfig, make_env
+
+    if policy in VARIANTS:
+        limit = cfg.episode_length if policy == "default" else cfg.ensemble_length
+        return make_env(task, EnvConfig(episode_length=limit)), make_controller(task, policy), False
+    from ddpgwb_jax.policies import load_policy
+
+    trained = load_policy(policy, cfg.policy_seed)
+    env = make_env(task, EnvConfig(episode_length=trained.cfg.episode_length))
+    return env, trained.act, trained.image
+
+
+def evaluate_trained(task: str, cfg: EvaluateConfig) -> dict:
+    """Evaluates a trained run's best actor (one seed) on its task."""
+    import jax
+
+    from ddpgwb_jax.evaluation import evaluate, summarize
+    from ddpgwb_jax.render import make_renderer
+
+    env, policy, image = make_policy(task, cfg.policy, cfg)
+    run_cfg = json.loads(Path(cfg.policy, "config.json").read_text())
+    render = make_renderer(env.mj_model, height=run_cfg["image_size"],
+                           width=run_cfg["image_size"]).render if image else None
+    chunk = cfg.chunk or cfg.episodes
+    fn = jax.jit(lambda key: evaluate(policy, env, key, chunk, render=render))
+    t0 = time.perf_counter()
+    key = jax.random.key(cfg.seed)
+    parts = [fn(jax.random.fold_in(key, i)) for i in range(cfg.episodes // chunk)]
+    metrics = jax.block_until_ready(jax.tree.map(lambda *x: jax.numpy.concatenate(x), *parts))
+    name = f"{Path(cfg.policy).name}/seed{cfg.policy_seed}"
+    return {name: {**summarize(metrics), "episode_length": env.config.episode_length,
+                   "wall_s": round(time.perf_counter() - t0, 2)}}
+
+
+def write_video(cfg: EvaluateConfig) -> None:
+    """Renders `video_episodes` episodes of the policy into cfg.video."""
+    import jax
+    import numpy as np
+
+    from ddpgwb_jax import video
+    from ddpgwb_jax.render import make_renderer
+
+    env, policy, image = make_policy(cfg.task, cfg.policy, cfg)
+    size = 128
+    if image:
+        size = json.loads(Path(cfg.policy, "config.json").read_text())["image_size"]
+    render = make_renderer(env.mj_model, height=size, width=size).render
+    frames, length = jax.jit(lambda k: video.record(policy, env, k, cfg.video_episodes, render,
+                                                    image))(jax.random.key(cfg.seed))
+    video.write(cfg.video, video.to_clip(np.asarray(frames), np.asarray(length)))
+    print(f"wrote {cfg.video} ({cfg.video_episodes} episodes, {int(length.sum())} steps)")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
     argv = sys.argv[1:] if argv is None else argv
@@ -96,13 +174,18 @@ def main(argv: list[str] | None = None) -> int:
 
     tasks = list(TASKS) if cfg.task == "all" else [cfg.task]
     variants = list(VARIANTS) if cfg.policy == "all" else [cfg.policy]
+    if cfg.policy not in VARIANTS and cfg.policy != "all":
+        variants = []
     dev = jax.devices()[0]
     print(f"{cfg.episodes} episodes each on {getattr(dev, 'device_kind', dev.platform)}")
     print("| task | policy | step limit | success | mean steps (successes) | misbehaviour | wall s |")
     print("|---|---|---|---|---|---|---|")
     results = {}
     for task in tasks:
-        results[task] = evaluate_controllers(task, variants, cfg)
+        if cfg.policy in VARIANTS or cfg.policy == "all":
+            results[task] = evaluate_controllers(task, variants, cfg)
+        else:
+            results[task] = evaluate_trained(task, cfg)
         for v, r in results[task].items():
             print(f"| {task} | {v} | {r['episode_length']} | {r['success_rate']:.2%} | {r['mean_steps']:.1f} | "
                   f"{r['misbehaviour_rate']:.2%} | {r['wall_s']} |", flush=True)
@@ -112,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
                "command": "python -m ddpgwb_jax.evaluate " + " ".join(argv), "tasks": results}
         Path(cfg.out).write_text(json.dumps(doc, indent=2) + "\n")
         print(f"wrote {cfg.out}")
+    if cfg.video:
+        write_video(cfg)
     return 0
 
 

@@ -20,6 +20,7 @@ from ddpgwb_jax.config import TrainConfig, to_dict
 from ddpgwb_jax.training import PeriodRecord, make_train, seed_keys
 
 CHECKPOINT = "checkpoint.msgpack"
+POLICY_FILE = "policy.msgpack"  # the same name as ddpgwb_jax.policies.POLICY_FILE
 
 
 def _write_json(path: Path, doc: dict) -> None:
@@ -149,6 +150,8 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     timings["test_s"] += time.perf_counter() - t_test
     wall = elapsed + time.perf_counter() - start_wall
     summary = _summary(cfg, test, timings, wall, command, shard.mesh.devices.size)
+    # the best actor of every seed, for `python -m ddpgwb_jax.evaluate policy=<run dir>`
+    checkpoint.save(run_dir / POLICY_FILE, state.best_actor_params, {"seeds": cfg.seeds})
     _write_json(run_dir / "summary.json", summary)
     return summary
 

@@ -1,0 +1,86 @@
+"""Rendered env-steps/s: env step + both 128 x 128 views per env, against the state env alone.
+
+Random actions, compile excluded, best of two timed runs; the same card runs both columns.
+
+  python benchmarks/render_throughput.py --num-envs 64,256,1024 --out results/render_throughput.json
+"""
+
+import argparse
+import datetime
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ddpgwb_jax import _xla  # noqa: E402
+
+_xla.configure()
+
+import jax  # noqa: E402
+
+from ddpgwb_jax.envs import make_env  # noqa: E402
+from ddpgwb_jax.render import make_renderer  # noqa: E402
+
+
+def steps_per_s(task: str, num_envs: int, horizon: int, size: int, render: bool) -> float:
+    env = make_env(task)
+    draw = make_renderer(env.mj_model, height=size, width=size).render
+
+    def run(key):
+        key_reset, key_act = jax.random.split(key)
+        state = jax.vmap(env.reset)(jax.random.split(key_reset, num_envs))
+
+        def body(carry, _):
+            s, k = carry
+            k, k_a = jax.random.split(k)
+            a = jax.random.uniform(k_a, (num_envs, 5), minval=-1.0, maxval=1.0)
+            s = jax.vmap(env.step)(s, a)
+            out = jax.vmap(draw)(s.data).mean(dtype=jax.numpy.float32) if render else s.obs.sum()
+            return (s, k), out
+
+        (_, _), outs = jax.lax.scan(body, (state, key_act), None, length=horizon)
+        return outs
+
+    fn = jax.jit(run)
+    jax.block_until_ready(fn(jax.random.key(0)))
+    best = float("inf")
+    for i in range(2):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(jax.random.key(i + 1)))
+        best = min(best, time.perf_counter() - t0)
+    return num_envs * horizon / best
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--tasks", default="stacking")
+    p.add_argument("--num-envs", default="64,256,1024")
+    p.add_argument("--horizon", type=int, default=50)
+    p.add_argument("--size", type=int, default=128)
+    p.add_argument("--out", default="")
+    args = p.parse_args()
+    dev = jax.devices()[0]
+    rows = []
+    print("| task | num_envs | state env-steps/s | rendered env-steps/s | ratio |")
+    print("|---|---|---|---|---|")
+    for task in args.tasks.split(","):
+        for n in map(int, args.num_envs.split(",")):
+            state = steps_per_s(task, n, args.horizon, args.size, render=False)
+            rendered = steps_per_s(task, n, args.horizon, args.size, render=True)
+            rows.append({"task": task, "num_envs": n, "state_steps_per_s": round(state, 1),
+                         "rendered_steps_per_s": round(rendered, 1),
+                         "ratio": round(rendered / state, 4)})
+            print(f"| {task} | {n} | {state:,.0f} | {rendered:,.0f} | {rendered / state:.1%} |",
+                  flush=True)
+    if args.out:
+        doc = {"card": getattr(dev, "device_kind", dev.platform),
+               "date": datetime.date.today().isoformat(),
+               "command": "python benchmarks/render_throughput.py " + " ".join(sys.argv[1:]),
+               "views": 2, "size": args.size, "rows": rows}
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

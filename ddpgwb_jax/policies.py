@@ -1,0 +1,58 @@
+"""Trained policies from run directories (host side).
+
+A finished run writes `policy.msgpack` next to its `config.json`: the best actor parameters of
+every seed. `load_policy` rebuilds the run's actor from its config and closes over one seed's
+parameters, giving the same `obs -> action` (or `(obs, frames) -> action` for image policies)
+functions that evaluation uses for base controllers.
+"""
+
+import json
+from pathlib import Path
+from typing import Callable, NamedTuple
+
+import jax
+
+from ddpgwb_jax import checkpoint
+from ddpgwb_jax.config import TrainConfig, from_dict
+
+POLICY_FILE = "policy.msgpack"
+
+
+class TrainedPolicy(NamedTuple):
+    cfg: TrainConfig  # the run's config
+    act: Callable  # obs -> action, or (obs, frames) -> action
+    image: bool  # the policy takes frames too
+
+
+def is_run_dir(path: str) -> bool:
+    return (Path(path) / "config.json").is_file()
+
+
+def load_policy(run_dir: str | Path, seed_index: int = 0) -> TrainedPolicy:
+    """Loads seed `seed_index` (0-based, within the run's sweep) of a finished run's best actor.
+
+    Raises:
+      FileNotFoundError: no config.json or policy.msgpack in run_dir.
+      ValueError: seed_index outside the run's seeds, or parameters of another config.
+    """
+    from ddpgwb_jax import her
+    from ddpgwb_jax.agent.ddpgwb import make_agent
+    from ddpgwb_jax.training import make_env_and_controllers, seed_keys
+
+    run_dir = Path(run_dir)
+    for name in ("config.json", POLICY_FILE):
+        if not (run_dir / name).is_file():
+            raise FileNotFoundError(f"{run_dir} holds no {name}: not a finished training run")
+    cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
+    if not 0 <= seed_index < cfg.seeds:
+        raise ValueError(f"policy_seed {seed_index} outside the run's {cfg.seeds} seeds "
+                         f"(0..{cfg.seeds - 1})")
+    env, controllers = make_env_and_controllers(cfg)
+    image = cfg.obs == "image"
+    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo,
+                       her.GOAL_OFFSET.get(cfg.task) if cfg.algo == "her" else None,
+                       (2, cfg.image_size, cfg.image_size, 3) if image else None)
+    template = jax.eval_shape(lambda k: jax.vmap(agent.init)(k).actor_params, seed_keys(cfg))
+    params, _ = checkpoint.restore(run_dir / POLICY_FILE, template)
+    params = jax.tree.map(lambda x: x[seed_index], params)
+    return TrainedPolicy(cfg=cfg, act=lambda *obs: agent.act(params, *obs), image=image)
