@@ -55,3 +55,60 @@ def test_truncation_and_traced_step_limit(key):
 def test_cli_errors(argv, message):
     with pytest.raises(ValueError, match=message):
         parse_args(argv)
+
+
+def test_trained_policy_round_trip(tmp_path, key):
+    import json
+
+    from ddpgwb_jax import checkpoint, config, evaluate as cli
+    from ddpgwb_jax.agent.ddpgwb import make_agent
+    from ddpgwb_jax.policies import load_policy
+    from ddpgwb_jax.training import make_env_and_controllers, seed_keys
+
+    cfg = config.resolve(["agent.hidden=8", "seeds=2"])
+    env, controllers = make_env_and_controllers(cfg)
+    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers)
+    params = jax.vmap(agent.init)(seed_keys(cfg)).actor_params
+    run = tmp_path / "myrun"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps(config.to_dict(cfg)))
+    with pytest.raises(ValueError, match="has not finished"):
+        cli.parse_args([f"policy={run}"])
+    checkpoint.save(run / "policy.msgpack", params, {"seeds": 2})
+    obs = env.reset(key).obs
+    loaded = load_policy(run, 1)
+    np.testing.assert_allclose(loaded.act(obs), agent.act(jax.tree.map(lambda x: x[1], params), obs))
+    assert not loaded.image
+    with pytest.raises(ValueError, match="policy_seed 2 outside the run's 2 seeds"):
+        load_policy(run, 2)
+    with pytest.raises(ValueError, match="trained on stacking, not cup_cup"):
+        cli.parse_args([f"policy={run}", "task=cup_cup"])
+    out = tmp_path / "r.json"
+    assert cli.main([f"policy={run}", "episodes=2", f"out={out}"]) == 0
+    result = json.loads(out.read_text())["tasks"]["stacking"]["myrun/seed0"]
+    assert result["episodes"] == 2 and 0.0 <= result["success_rate"] <= 1.0
+
+
+def test_episode_video(tmp_path, key):
+    import imageio.v3 as iio
+
+    from ddpgwb_jax import video
+    from ddpgwb_jax.controllers import make_controller
+    from ddpgwb_jax.envs import EnvConfig, make_env
+    from ddpgwb_jax.render import make_renderer
+
+    env = make_env("stacking", EnvConfig(episode_length=4))
+    render = make_renderer(env.mj_model, height=16, width=24).render
+    frames, length = jax.jit(lambda k: video.record(make_controller("stacking"), env, k, 2,
+                                                    render))(key)
+    assert frames.shape == (5, 2, 2, 16, 24, 3) and frames.dtype == jnp.uint8
+    np.testing.assert_array_equal(np.asarray(length), [4, 4])
+    clip = video.to_clip(np.asarray(frames), np.asarray(length), hold=3)
+    assert clip.shape == (2 * (5 + 3), 16, 48, 3)
+    # the hand moves: the first and last frame of an episode differ
+    assert not np.array_equal(clip[0], clip[4])
+    path = tmp_path / "clip.gif"
+    video.write(str(path), clip)
+    assert iio.imread(path).shape[1:3] == (16, 48)
+    with pytest.raises(ValueError, match="must end in .gif or .mp4"):
+        video.check_path(str(tmp_path / "clip.avi"))
