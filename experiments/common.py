@@ -1,0 +1,255 @@
+"""The experiments of the paper as cells, and a resumable runner that fills them in.
+
+A cell is one (experiment, task, method); each of its seeds has a result file
+`results/<experiment>/<task>/<method>/seed<k>.json` (per-seed test figures, the learning curve,
+the resolved config, git revision, card, date, wall-clock). Seeds whose file exists are skipped;
+the missing seeds of a cell train together in one vmapped run, whose directory
+(`.../runs/s<first>x<count>`) keeps the metrics, the summary and the best actors; a run that was
+interrupted there is resumed from its checkpoint. So the whole set accumulates over several
+shorter GPU sessions:
+
+  python experiments/run.py all --missing      # what is left
+  python experiments/run.py table1 --tasks stacking --max-runs 2
+"""
+
+import dataclasses
+import datetime
+import json
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Callable
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results"
+TASKS = ("stacking", "block_cup", "cup_cup")
+SEEDS = 5
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    experiment: str
+    task: str
+    method: str  # a name in the results tree
+    overrides: tuple[str, ...] = ()  # TrainConfig overrides (training cells)
+    controller: str = ""  # base-controller cells: the variant evaluated (no training)
+    episode_length: int = 100
+    seeds: int = SEEDS
+
+    @property
+    def folder(self) -> Path:
+        return RESULTS / self.experiment / self.task / self.method
+
+    def result(self, seed: int) -> Path:
+        return self.folder / f"seed{seed}.json"
+
+    def missing(self) -> list[int]:
+        return [s for s in range(self.seeds) if not self.result(s).is_file()]
+
+
+TABLE1_METHODS = {
+    "her": ("algo=her",),
+    "ddpgfd": ("algo=ddpgfd",),
+    "residual": ("algo=residual",),
+    "ddpgwb": ("algo=ddpgwb",),
+}
+ENSEMBLE = ("total_steps=1000000", "episode_length=140")
+IMAGE = ("obs=image", "total_steps=400000", "update_ratio=0.5", "agent.buffer_size=100000")
+
+
+def table1(tasks) -> list[Cell]:
+    cells = []
+    for t in tasks:
+        cells += [Cell("table1", t, m, o) for m, o in TABLE1_METHODS.items()]
+        cells.append(Cell("table1", t, "base", controller="default", seeds=1))
+    return cells
+
+
+def ensemble(tasks) -> list[Cell]:
+    del tasks  # the paper's ensemble experiment is one task: cup-cup (SPEC §2)
+    cells = [Cell("ensemble", "cup_cup", f"base_{v}", controller=v, episode_length=140, seeds=1)
+             for v in ("base0", "base1")]
+    for name, ctrl in (("ddpgwb_base0", "[base0]"), ("ddpgwb_base1", "[base1]"),
+                       ("ddpgwb_base01", "[base0,base1]")):
+        cells.append(Cell("ensemble", "cup_cup", name, (*ENSEMBLE, f"agent.controllers={ctrl}"),
+                          episode_length=140))
+    return cells
+
+
+def no_target_actor(tasks) -> list[Cell]:
+    # "with" is table1's DDPGwB cell (the default keeps the target actor)
+    return [c for t in tasks for c in (
+        Cell("table1", t, "ddpgwb", TABLE1_METHODS["ddpgwb"]),
+        Cell("no_target_actor", t, "without_target", ("algo=ddpgwb", "agent.target_actor=false")))]
+
+
+def images(tasks) -> list[Cell]:
+    return [Cell("images", t, "ddpgwb_image", IMAGE) for t in tasks]
+
+
+# learning_curves plots table1's training runs: the same cells, no runs of its own
+EXPERIMENTS: dict[str, Callable] = {"table1": table1, "learning_curves": table1,
+                                    "ensemble": ensemble, "no_target_actor": no_target_actor,
+                                    "images": images}
+
+
+def git_revision() -> str:
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                             text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return rev + ("-dirty" if dirty else "")
+
+
+def _write(path: Path, doc: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    tmp.replace(path)
+
+
+def _groups(seeds: list[int]) -> list[tuple[int, int]]:
+    """Contiguous runs of seeds as (first, count): [0, 1, 3] -> [(0, 2), (3, 1)]."""
+    out = []
+    for s in seeds:
+        if out and out[-1][0] + out[-1][1] == s:
+            out[-1] = (out[-1][0], out[-1][1] + 1)
+        else:
+            out.append((s, 1))
+    return out
+
+
+def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = (),
+                 progress: bool = True, env=None, controllers=None) -> None:
+    """Trains seeds first..first+count-1 of a cell in one run and writes their result files."""
+    from ddpgwb_jax import runner
+    from ddpgwb_jax.config import from_dict, resolve, to_dict
+
+    run_dir = cell.folder / "runs" / f"s{first}x{count}"
+    argv = [f"task={cell.task}", *cell.overrides, *extra, f"seed={first}", f"seeds={count}",
+            f"progress={str(progress).lower()}"]
+    command = "python -m ddpgwb_jax.train " + " ".join(argv)
+    resume = (run_dir / runner.CHECKPOINT).is_file() and (run_dir / "config.json").is_file()
+    cfg = resolve(argv)
+    if resume:  # the saved config, but this call's stop and progress settings
+        saved = from_dict(json.loads((run_dir / "config.json").read_text()))
+        cfg = dataclasses.replace(saved, stop_after=cfg.stop_after, progress=cfg.progress)
+    else:
+        if run_dir.exists():
+            shutil.rmtree(run_dir)  # a run that died before its first checkpoint
+    summary = runner.run(cfg, run_dir, resume=resume, command=command, env=env,
+                         controllers=controllers)
+    if summary is None:
+        return  # stopped early (stop_after): resumed next time
+    (run_dir / runner.CHECKPOINT).unlink(missing_ok=True)  # large; the results are written
+    rows = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines() if ln]
+    meta = {"experiment": cell.experiment, "task": cell.task, "method": cell.method,
+            "git": git_revision(), "card": summary["card"], "date": summary["date"],
+            "command": command, "run_dir": str(run_dir.relative_to(ROOT))
+            if run_dir.is_relative_to(ROOT) else str(run_dir),
+            "wall_s": summary["wall_s"], "seeds_in_run": count,
+            "timings_s": summary["timings_s"], "config": to_dict(cfg)}
+    for s in summary["seeds"]:
+        curve = [{k: v for k, v in r.items() if k != "seed"} for r in rows if r["seed"] == s["seed"]]
+        _write(cell.result(s["seed"]), {**meta, "seed": s["seed"], "test": s, "curve": curve})
+
+
+def run_base(cell: Cell, episodes: int = 1000) -> None:
+    """Evaluates a base controller (a cell of one 'seed': the evaluation seed 0)."""
+    import jax
+
+    from ddpgwb_jax.evaluate import EvaluateConfig, evaluate_controllers
+
+    cfg = EvaluateConfig(task=cell.task, policy=cell.controller, episodes=episodes, seed=0,
+                         episode_length=cell.episode_length, ensemble_length=cell.episode_length)
+    res = evaluate_controllers(cell.task, [cell.controller], cfg)[cell.controller]
+    dev = jax.devices()[0]
+    doc = {"experiment": cell.experiment, "task": cell.task, "method": cell.method, "seed": 0,
+           "git": git_revision(), "card": getattr(dev, "device_kind", dev.platform),
+           "date": datetime.date.today().isoformat(),
+           "command": f"python -m ddpgwb_jax.evaluate task={cell.task} policy={cell.controller} "
+                      f"episodes={episodes} seed=0 ensemble_length={cell.episode_length}",
+           "wall_s": res["wall_s"],
+           "test": {"test_success": res["success_rate"], "train_success": res["success_rate"],
+                    "test_mean_steps": res["mean_steps"],
+                    "test_misbehaviour": res["misbehaviour_rate"], "episodes": episodes}}
+    _write(cell.result(0), doc)
+
+
+def cells_of(names: list[str], tasks) -> list[Cell]:
+    unknown = [n for n in names if n not in EXPERIMENTS and n != "all"]
+    if unknown:
+        raise ValueError(f"unknown experiment {unknown[0]!r}; valid: {', '.join(EXPERIMENTS)}, all")
+    names = list(EXPERIMENTS) if "all" in names else names
+    seen, out = set(), []
+    for n in names:
+        for c in EXPERIMENTS[n](tasks):
+            if c not in seen:
+                seen.add(c)
+                out.append(c)
+    return out
+
+
+def run_cells(cells: list[Cell], max_runs: int = 0, extra: tuple[str, ...] = (),
+              progress: bool = True, base_episodes: int = 1000, **kw) -> int:
+    """Runs the missing seeds of each cell; returns the number of runs made."""
+    runs = 0
+    for cell in cells:
+        for first, count in _groups(cell.missing()):
+            if max_runs and runs >= max_runs:
+                return runs
+            print(f"== {cell.experiment}/{cell.task}/{cell.method}: seeds {first}..{first + count - 1}",
+                  flush=True)
+            if cell.controller:
+                run_base(cell, base_episodes)
+            else:
+                run_training(cell, first, count, extra, progress, **kw)
+            runs += 1
+    return runs
+
+
+def main(default: str, argv: list[str] | None = None) -> int:
+    """CLI shared by the experiment scripts (`default`: the script's experiment)."""
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(description=f"Run the missing cells of {default} (resumable).")
+    p.add_argument("experiments", nargs="*", default=[default],
+                   help=f"experiment names or all; valid: {', '.join(EXPERIMENTS)}")
+    p.add_argument("--tasks", default=",".join(TASKS))
+    p.add_argument("--missing", action="store_true", help="list the missing cells and stop")
+    p.add_argument("--max-runs", type=int, default=0, help="stop after this many runs (0: all)")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="extra training overrides for every run (e.g. preset=quick)")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    tasks = args.tasks.split(",")
+    bad = [t for t in tasks if t not in TASKS]
+    try:
+        if bad:
+            raise ValueError(f"unknown task {bad[0]!r}; valid tasks: {', '.join(TASKS)}")
+        cells = cells_of(args.experiments, tasks)
+        if args.set:
+            from ddpgwb_jax.config import resolve
+
+            resolve(list(args.set))  # a bad override fails here, before any run
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if args.missing:
+        todo = [(c, c.missing()) for c in cells if c.missing()]
+        for c, seeds in todo:
+            print(f"{c.experiment}/{c.task}/{c.method}: seeds {seeds}")
+        print(f"{sum(len(s) for _, s in todo)} seed results missing in {len(todo)} of "
+              f"{len(cells)} cells")
+        return 0
+    from ddpgwb_jax import _xla
+
+    _xla.configure()
+    n = run_cells(cells, args.max_runs, tuple(args.set), not args.no_progress)
+    left = sum(len(c.missing()) for c in cells)
+    print(f"{n} runs made; {left} seed results still missing")
+    return 0

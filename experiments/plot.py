@@ -1,0 +1,209 @@
+"""Figures and markdown tables from the result files alone (it never trains).
+
+  python experiments/plot.py            # reads results/<experiment>/..., writes the outputs below
+
+Writes results/<experiment>/table.md for table1, ensemble, no_target_actor and images (ours,
+mean ± std over the seeds found, next to the paper's numbers; cells without results show "—"),
+and docs/figures/learning_curves.png and docs/figures/ensemble.png.
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
+from common import ROOT, TASKS  # noqa: E402
+
+FIGURES = ROOT / "docs" / "figures"
+TASK_TITLES = {"stacking": "stacking", "block_cup": "block-cup", "cup_cup": "cup-cup"}
+METHOD_TITLES = {"her": "HER", "ddpgfd": "DDPG w/BC + Demo", "residual": "Residual RL",
+                 "base": "Base controller", "ddpgwb": "DDPGwB"}
+# SPEC §6 (their PyBullet tasks): test and training success, %
+PAPER_TABLE1 = {
+    "her": ((0, 0, 0), (0, 0, 0)),
+    "ddpgfd": ((63.40, 56.90, 14.16), (15.79, 7.69, 1.67)),
+    "residual": ((93.82, 70.62, 40.94), (82.82, 57.07, 21.03)),
+    "base": ((89.04, 57.66, 28.14), (89.04, 57.66, 28.14)),
+    "ddpgwb": ((95.58, 84.94, 65.40), (87.13, 74.34, 45.02)),
+}
+PAPER_ENSEMBLE = {  # steps, success %, misbehaviour %
+    "base_base0": ("Base 0", 93.4, 63.8, 25.9), "base_base1": ("Base 1", 120.2, 83.1, 13.2),
+    "ddpgwb_base0": ("DDPGwB (Base 0)", 70.7, 75.6, 18.0),
+    "ddpgwb_base1": ("DDPGwB (Base 1)", 96.7, 82.0, 14.0),
+    "ddpgwb_base01": ("DDPGwB (Base 0 & 1)", 88.3, 86.5, 9.6),
+}
+PAPER_IMAGES = {"stacking": 87.28, "block_cup": 68.74, "cup_cup": 49.18}
+
+
+def load(experiment: str, task: str, method: str) -> list[dict]:
+    folder = common.RESULTS / experiment / task / method
+    return [json.loads(p.read_text()) for p in sorted(folder.glob("seed*.json"))]
+
+
+def stat(docs: list[dict], key: str, scale: float = 100.0) -> str:
+    """'mean ± std (n)' of test[key] over seeds, or '—' when there is none."""
+    vals = [d["test"][key] * scale for d in docs if key in d["test"]]
+    if not vals:
+        return "—"
+    if len(vals) == 1:
+        return f"{vals[0]:.2f}"
+    return f"{np.mean(vals):.2f} ± {np.std(vals):.2f} ({len(vals)})"
+
+
+def cards(docs: list[dict]) -> set[str]:
+    return {f"{d['card']}, {d['date']}" for d in docs}
+
+
+def table1_md() -> str:
+    head = ("| method | " + " | ".join(f"{TASK_TITLES[t]} test (ours / paper)" for t in TASKS)
+            + " | " + " | ".join(f"{TASK_TITLES[t]} train (ours / paper)" for t in TASKS) + " |")
+    lines = [head, "|" + "---|" * 7]
+    seen = set()
+    for m, title in METHOD_TITLES.items():
+        docs = {t: load("table1", t, m) for t in TASKS}
+        seen |= set().union(*(cards(d) for d in docs.values()))
+        test = [f"{stat(docs[t], 'test_success')} / {PAPER_TABLE1[m][0][i]:.2f}"
+                for i, t in enumerate(TASKS)]
+        train = [f"{stat(docs[t], 'train_success')} / {PAPER_TABLE1[m][1][i]:.2f}"
+                 for i, t in enumerate(TASKS)]
+        lines.append(f"| {title} | " + " | ".join(test + train) + " |")
+    return _with_cards(lines, seen)
+
+
+def ensemble_md() -> str:
+    lines = ["| controller | avg steps (ours / paper) | success % (ours / paper) | "
+             "misbehaviour % (ours / paper) |", "|---|---|---|---|"]
+    seen = set()
+    for m, (title, steps, succ, mis) in PAPER_ENSEMBLE.items():
+        docs = load("ensemble", "cup_cup", m)
+        seen |= cards(docs)
+        lines.append(f"| {title} | {stat(docs, 'test_mean_steps', 1.0)} / {steps} | "
+                     f"{stat(docs, 'test_success')} / {succ} | "
+                     f"{stat(docs, 'test_misbehaviour')} / {mis} |")
+    return _with_cards(lines, seen)
+
+
+def no_target_md() -> str:
+    lines = ["| task | DDPGwB test % | without target actor test % |", "|---|---|---|"]
+    seen = set()
+    for t in TASKS:
+        with_t, without = load("table1", t, "ddpgwb"), load("no_target_actor", t, "without_target")
+        seen |= cards(with_t) | cards(without)
+        lines.append(f"| {TASK_TITLES[t]} | {stat(with_t, 'test_success')} | "
+                     f"{stat(without, 'test_success')} |")
+    return _with_cards(lines, seen)
+
+
+def images_md() -> str:
+    lines = ["| task | image DDPGwB test % (ours) | paper |", "|---|---|---|"]
+    seen = set()
+    for t in TASKS:
+        docs = load("images", t, "ddpgwb_image")
+        seen |= cards(docs)
+        lines.append(f"| {TASK_TITLES[t]} | {stat(docs, 'test_success')} | {PAPER_IMAGES[t]} |")
+    return _with_cards(lines, seen)
+
+
+def _with_cards(lines: list[str], seen: set[str]) -> str:
+    note = ("Runs: " + "; ".join(sorted(seen))) if seen else "No results yet."
+    return "\n".join(lines) + "\n\n" + note + " Mean ± std over seeds (count in brackets).\n"
+
+
+def curves(docs: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Mean and std over seeds of curve[key] against env steps (seeds cut to the shortest)."""
+    rows = [d["curve"] for d in docs if d.get("curve")]
+    if not rows:
+        return None
+    n = min(len(r) for r in rows)
+    x = np.array([r["env_steps"] for r in rows[0][:n]])
+    y = np.array([[r[key] for r in c[:n]] for c in rows]) * 100
+    return x, y.mean(0), y.std(0)
+
+
+def _band(ax, docs, key, label, **kw):
+    c = curves(docs, key)
+    if c is not None:
+        x, m, s = c
+        line, = ax.plot(x, m, label=label, **kw)
+        ax.fill_between(x, m - s, m + s, alpha=0.2, color=line.get_color())
+
+
+def learning_curves_png(path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7), sharex=True, sharey=True)
+    for j, t in enumerate(TASKS):
+        base = load("table1", t, "base")
+        for i, key in enumerate(("eval_success", "train_success")):
+            ax = axes[i, j]
+            for m in ("her", "ddpgfd", "residual", "ddpgwb"):
+                _band(ax, load("table1", t, m), key, METHOD_TITLES[m])
+            if base:
+                ax.axhline(base[0]["test"]["test_success"] * 100, ls="--", c="k",
+                           label="Base controller")
+            ax.set_title(f"{TASK_TITLES[t]}: {'evaluation' if i == 0 else 'training'} success")
+            ax.set_xlabel("env steps")
+            ax.set_ylabel("success %")
+            ax.set_ylim(0, 100)
+    if axes[0, 0].get_legend_handles_labels()[0]:
+        axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def ensemble_png(path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for m in ("ddpgwb_base0", "ddpgwb_base1", "ddpgwb_base01"):
+        _band(ax, load("ensemble", "cup_cup", m), "eval_success", PAPER_ENSEMBLE[m][0])
+    for m, ls in (("base_base0", "--"), ("base_base1", ":")):
+        docs = load("ensemble", "cup_cup", m)
+        if docs:
+            ax.axhline(docs[0]["test"]["test_success"] * 100, ls=ls, c="k",
+                       label=PAPER_ENSEMBLE[m][0])
+    ax.set(title="cup-cup, 140-step episodes", xlabel="env steps", ylabel="evaluation success %",
+           ylim=(0, 100))
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--results", default=str(common.RESULTS), help="the results tree to read")
+    p.add_argument("--figures", default=str(FIGURES), help="where the PNG figures go")
+    args = p.parse_args(argv)
+    common.RESULTS = Path(args.results)
+    if not common.RESULTS.is_dir():
+        print(f"error: results folder not found: {common.RESULTS}", file=sys.stderr)
+        return 2
+    for name, fn in (("table1", table1_md), ("ensemble", ensemble_md),
+                     ("no_target_actor", no_target_md), ("images", images_md)):
+        out = common.RESULTS / name / "table.md"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(fn())
+        print("wrote", out)
+    figures = Path(args.figures)
+    figures.mkdir(parents=True, exist_ok=True)
+    for name, fn in (("learning_curves.png", learning_curves_png), ("ensemble.png", ensemble_png)):
+        fn(figures / name)
+        print("wrote", figures / name)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

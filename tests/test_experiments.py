@@ -1,0 +1,77 @@
+"""The resumable experiment runner and the plots, on the toy env (real training, tiny budget)."""
+
+import json
+import sys
+from pathlib import Path
+
+import jax.numpy as jnp
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "experiments"))
+import common  # noqa: E402
+import plot  # noqa: E402
+
+from tests.toy_env import ToyEnv  # noqa: E402
+
+CONTROLLERS = [lambda obs: jnp.array([0.3])]
+TINY = ("total_steps=160", "num_envs=4", "collect_steps=5", "eval_every=80", "eval_episodes=10",
+        "test_episodes=20", "agent.batch_size=16", "agent.hidden=8", "checkpoint_every=1")
+
+
+def test_cells_cover_the_paper():
+    cells = common.cells_of(["table1"], common.TASKS)
+    assert {(c.task, c.method) for c in cells} == {
+        (t, m) for t in common.TASKS for m in ("her", "ddpgfd", "residual", "ddpgwb", "base")}
+    everything = common.cells_of(["all"], common.TASKS)
+    assert len(everything) == len(set(everything))  # shared cells appear once
+    ens = [c for c in everything if c.experiment == "ensemble"]
+    assert {c.method for c in ens} == {"base_base0", "base_base1", "ddpgwb_base0", "ddpgwb_base1",
+                                       "ddpgwb_base01"}
+    assert all(c.task == "cup_cup" and c.episode_length == 140 for c in ens)
+    with pytest.raises(ValueError, match="unknown experiment 'tabel1'"):
+        common.cells_of(["tabel1"], common.TASKS)
+    assert common._groups([0, 1, 3, 4, 6]) == [(0, 2), (3, 2), (6, 1)]
+
+
+def test_runner_skips_done_seeds_and_resumes(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
+    cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=3)
+    kw = dict(progress=False, env=ToyEnv(), controllers=CONTROLLERS)
+    # stopped after one evaluation: no result yet, a checkpoint to resume from
+    assert common.run_cells([cell], extra=(*TINY, "stop_after=1"), **kw) == 1
+    assert cell.missing() == [0, 1, 2]
+    assert (cell.folder / "runs" / "s0x3" / "checkpoint.msgpack").is_file()
+    assert common.run_cells([cell], extra=TINY, **kw) == 1  # resumed to the end
+    assert cell.missing() == []
+    doc = json.loads(cell.result(1).read_text())
+    assert doc["seed"] == 1 and doc["config"]["seed"] == 0 and doc["seeds_in_run"] == 3
+    assert [r["eval"] for r in doc["curve"]] == [1, 2]  # both evaluations, this seed's rows
+    assert 0.0 <= doc["test"]["test_success"] <= 1.0 and doc["git"]
+    assert not (cell.folder / "runs" / "s0x3" / "checkpoint.msgpack").exists()
+    assert (cell.folder / "runs" / "s0x3" / "policy.msgpack").is_file()
+    assert common.run_cells([cell], extra=TINY, **kw) == 0  # nothing left to do
+    cell.result(2).unlink()
+    assert common.run_cells([cell], extra=TINY, **kw) == 1  # only seed 2 again
+    assert json.loads(cell.result(2).read_text())["seeds_in_run"] == 1
+    assert json.loads(cell.result(1).read_text()) == doc  # untouched
+
+    # the plots read only these files
+    figures = tmp_path / "figures"
+    assert plot.main(["--results", str(common.RESULTS), "--figures", str(figures)]) == 0
+    table = (common.RESULTS / "table1" / "table.md").read_text()
+    row = next(ln for ln in table.splitlines() if ln.startswith("| DDPGwB"))
+    assert "(3)" in row and row.count("—") == 4  # stacking test and train filled, 4 cells empty
+    assert (figures / "learning_curves.png").stat().st_size > 10_000
+    assert common.main("table1", ["--tasks", "stacking", "--missing"]) == 0
+    listed = capsys.readouterr().out.splitlines()
+    # the real cell has 5 seeds; the 3 run here are done
+    assert "table1/stacking/ddpgwb: seeds [3, 4]" in listed
+    assert "table1/stacking/her: seeds [0, 1, 2, 3, 4]" in listed
+
+
+def test_cli_errors(capsys):
+    assert common.main("table1", ["--tasks", "stackin"]) == 2
+    assert "unknown task 'stackin'" in capsys.readouterr().err
+    assert common.main("table1", ["--set", "agent.hiden=3"]) == 2
+    assert "unknown key 'agent.hiden'" in capsys.readouterr().err
