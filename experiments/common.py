@@ -220,6 +220,7 @@ def main(default: str, argv: list[str] | None = None) -> int:
     p.add_argument("experiments", nargs="*", default=[default],
                    help=f"experiment names or all; valid: {', '.join(EXPERIMENTS)}")
     p.add_argument("--tasks", default=",".join(TASKS))
+    p.add_argument("--methods", default="", help="only these methods (comma-separated), in order")
     p.add_argument("--missing", action="store_true", help="list the missing cells and stop")
     p.add_argument("--max-runs", type=int, default=0, help="stop after this many runs (0: all)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
@@ -232,6 +233,12 @@ def main(default: str, argv: list[str] | None = None) -> int:
         if bad:
             raise ValueError(f"unknown task {bad[0]!r}; valid tasks: {', '.join(TASKS)}")
         cells = cells_of(args.experiments, tasks)
+        if args.methods:
+            order = args.methods.split(",")
+            cells = sorted((c for c in cells if c.method in order),
+                           key=lambda c: order.index(c.method))
+            if not cells:
+                raise ValueError(f"no cell has method {args.methods!r}")
         if args.set:
             from ddpgwb_jax.config import resolve
 
