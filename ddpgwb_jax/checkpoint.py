@@ -19,9 +19,16 @@ def _is_key(x) -> bool:
 
 
 def save(path: str | Path, tree, meta: dict) -> None:
-    """Writes `tree` (any pytree of arrays) and JSON-able `meta` to `path`, atomically."""
-    leaves = jax.device_get([jax.random.key_data(x) if _is_key(x) else x
-                             for x in jax.tree.leaves(tree)])
+    """Writes `tree` (any pytree of arrays) and JSON-able `meta` to `path`, atomically.
+
+    Under jax.distributed every process must call it (shards are gathered); process 0 writes.
+    """
+    from ddpgwb_jax import distributed
+
+    leaves = distributed.to_host([jax.random.key_data(x) if _is_key(x) else x
+                                  for x in jax.tree.leaves(tree)])
+    if not distributed.is_main():
+        return
     payload = {"meta": meta, "leaves": {str(i): np.asarray(x) for i, x in enumerate(leaves)}}
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")

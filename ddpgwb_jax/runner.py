@@ -15,7 +15,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ddpgwb_jax import checkpoint
+from ddpgwb_jax import checkpoint, distributed
 from ddpgwb_jax.config import TrainConfig, to_dict
 from ddpgwb_jax.training import PeriodRecord, make_train, seed_keys
 
@@ -35,7 +35,7 @@ def _card() -> str:
 
 
 def _rows(cfg: TrainConfig, rec: PeriodRecord, evals_done: int, wall: float) -> list[dict]:
-    host = jax.device_get(rec._asdict())
+    host = distributed.to_host(rec._asdict())
     rows = []
     for i in range(cfg.seeds):
         row = {"eval": evals_done, "seed": cfg.seed + i, "wall_s": round(wall, 2)}
@@ -58,8 +58,15 @@ def seed_sharding(cfg: TrainConfig) -> NamedSharding:
     """Shards the leading seed axis over the local devices (all, or `cfg.devices` of them).
 
     Seeds never interact, so each device runs its share of seeds with no communication. The
-    device count used is the largest that divides the number of seeds.
+    device count used is the largest that divides the number of seeds. Under jax.distributed
+    (several processes) the mesh spans every process's devices, which must divide the seeds.
     """
+    if jax.process_count() > 1:
+        devices = jax.devices()
+        if cfg.seeds % len(devices):
+            raise ValueError(f"seeds ({cfg.seeds}) must be a multiple of the {len(devices)} devices "
+                             f"of the {jax.process_count()} processes")
+        return NamedSharding(Mesh(np.array(devices), ("seed",)), PartitionSpec("seed"))
     available = jax.local_devices()
     wanted = len(available) if cfg.devices == "all" else min(int(cfg.devices), len(available))
     n = max(d for d in range(1, wanted + 1) if cfg.seeds % d == 0)
@@ -86,7 +93,8 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     learn_fn = jax.jit(jax.vmap(trainer.learn), donate_argnums=0, out_shardings=shard)
     score_fn = jax.jit(jax.vmap(trainer.score), out_shardings=shard)
     record_fn = jax.jit(jax.vmap(trainer.record), donate_argnums=0, out_shardings=shard)
-    keys = jax.device_put(seed_keys(cfg), shard)
+    keys = distributed.to_devices(seed_keys(cfg), shard)
+    main = distributed.is_main()  # only process 0 writes files
     timings = {"compile_s": 0.0, "train_s": 0.0, "test_s": 0.0}
 
     t0 = time.perf_counter()
@@ -99,13 +107,15 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     metrics_path = run_dir / "metrics.jsonl"
     if resume:
         state, meta = checkpoint.restore(run_dir / CHECKPOINT, abstract)
-        state = jax.device_put(state, shard)
+        state = distributed.to_devices(state, shard)
         evals_done, elapsed = meta["evals"], meta["wall_s"]
         timings = meta["timings"]
-        _truncate_metrics(metrics_path, evals_done)
+        if main:
+            _truncate_metrics(metrics_path, evals_done)
     else:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        _write_json(run_dir / "config.json", to_dict(cfg))
+        if main:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            _write_json(run_dir / "config.json", to_dict(cfg))
         state = init_fn(keys)
         evals_done, elapsed = 0, 0.0
     jax.block_until_ready(state)
@@ -113,7 +123,7 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     start_wall = t0  # wall-clock counts from this process start, plus earlier sessions
 
     stop = min(cfg.num_evals, cfg.stop_after) if cfg.stop_after else cfg.num_evals
-    bar = _progress(cfg, evals_done)
+    bar = _progress(cfg, evals_done) if main else None
     since_ckpt = 0
     t_loop = time.perf_counter()
     while evals_done < stop:
@@ -123,8 +133,9 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
         rows = _rows(cfg, rec, evals_done + 1, elapsed + time.perf_counter() - start_wall)
         evals_done += 1
         since_ckpt += 1
-        with metrics_path.open("a") as f:
-            f.write("".join(json.dumps(r) + "\n" for r in rows))
+        if main:
+            with metrics_path.open("a") as f:
+                f.write("".join(json.dumps(r) + "\n" for r in rows))
         if bar is not None:
             bar.update(cfg.steps_per_eval)
             bar.set_postfix_str(
@@ -146,13 +157,14 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     t_test = time.perf_counter()
     test_keys = jax.jit(jax.vmap(trainer.test_keys), out_shardings=shard)(state)
     sums = sum(score_c(state.best_actor_params, test_keys[:, j]) for j in range(test_keys.shape[1]))
-    test = jax.device_get(jax.vmap(trainer.test_record)(state, sums)._asdict())
+    test = distributed.to_host(jax.vmap(trainer.test_record)(state, sums)._asdict())
     timings["test_s"] += time.perf_counter() - t_test
     wall = elapsed + time.perf_counter() - start_wall
     summary = _summary(cfg, test, timings, wall, command, shard.mesh.devices.size)
     # the best actor of every seed, for `python -m ddpgwb_jax.evaluate policy=<run dir>`
     checkpoint.save(run_dir / POLICY_FILE, state.best_actor_params, {"seeds": cfg.seeds})
-    _write_json(run_dir / "summary.json", summary)
+    if main:
+        _write_json(run_dir / "summary.json", summary)
     return summary
 
 

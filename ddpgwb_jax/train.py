@@ -25,7 +25,7 @@ from ddpgwb_jax.cli import apply_overrides  # noqa: E402
 from ddpgwb_jax.config import TrainConfig, from_dict, resolve  # noqa: E402
 
 
-def parse_args(argv: list[str]) -> tuple[TrainConfig, Path, bool]:
+def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, Path, bool]:
     """Resolves the config and the run directory before any work.
 
     Returns:
@@ -50,7 +50,7 @@ def parse_args(argv: list[str]) -> tuple[TrainConfig, Path, bool]:
     cfg = resolve(argv)
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = Path(cfg.run_dir or f"runs/{cfg.task}-{cfg.algo}-{stamp}")
-    if run_dir.exists() and any(run_dir.iterdir()):
+    if check_empty and run_dir.exists() and any(run_dir.iterdir()):
         raise ValueError(f"run directory {run_dir} is not empty; pass resume={run_dir} to continue "
                          "it or another run_dir=")
     if cfg.run_dir and not run_dir.parent.exists():  # the default runs/ is created
@@ -62,7 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
     argv = sys.argv[1:] if argv is None else argv
     try:
-        cfg, run_dir, resuming = parse_args(argv)
+        from ddpgwb_jax import distributed  # a multi-process launch joins its peers first
+
+        main_process = not distributed.maybe_initialize() or distributed.is_main()
+        cfg, run_dir, resuming = parse_args(argv, check_empty=main_process)
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
