@@ -40,8 +40,13 @@ def card_name() -> str:
     return getattr(dev, "device_kind", dev.platform)
 
 
-def mjx_steps_per_s(task: str, num_envs: int, horizon: int, repeats: int = 2) -> float:
-    """Times `horizon` batched env steps with random actions, compile excluded."""
+def mjx_steps_per_s(task: str, num_envs: int, horizon: int, repeats: int = 2,
+                    observe=None) -> float:
+    """Times `horizon` batched env steps with random actions, compile excluded.
+
+    `observe(data) -> array`, when given, runs on every env after every step (vmapped) and its
+    result is reduced and kept, so that it cannot be optimised away (e.g. a renderer).
+    """
     env = make_env(task)
 
     def run(key):
@@ -52,10 +57,13 @@ def mjx_steps_per_s(task: str, num_envs: int, horizon: int, repeats: int = 2) ->
             s, k = carry
             k, k_a = jax.random.split(k)
             a = jax.random.uniform(k_a, (num_envs, 5), minval=-1.0, maxval=1.0)
-            return (jax.vmap(env.step)(s, a), k), None
+            s = jax.vmap(env.step)(s, a)
+            seen = s.obs.sum() if observe is None else jax.vmap(observe)(s.data).mean(
+                dtype=jax.numpy.float32)
+            return (s, k), seen
 
-        (state, _), _ = jax.lax.scan(body, (state, key_act), None, length=horizon)
-        return state.obs
+        _, seen = jax.lax.scan(body, (state, key_act), None, length=horizon)
+        return seen
 
     fn = jax.jit(run)
     jax.block_until_ready(fn(jax.random.key(0)))  # compile + warm-up

@@ -9,47 +9,25 @@ import argparse
 import datetime
 import json
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ddpgwb_jax import _xla  # noqa: E402
 
 _xla.configure()
 
 import jax  # noqa: E402
 
+from env_throughput import mjx_steps_per_s  # noqa: E402
+
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.render import make_renderer  # noqa: E402
 
 
 def steps_per_s(task: str, num_envs: int, horizon: int, size: int, render: bool) -> float:
-    env = make_env(task)
-    draw = make_renderer(env.mj_model, height=size, width=size).render
-
-    def run(key):
-        key_reset, key_act = jax.random.split(key)
-        state = jax.vmap(env.reset)(jax.random.split(key_reset, num_envs))
-
-        def body(carry, _):
-            s, k = carry
-            k, k_a = jax.random.split(k)
-            a = jax.random.uniform(k_a, (num_envs, 5), minval=-1.0, maxval=1.0)
-            s = jax.vmap(env.step)(s, a)
-            out = jax.vmap(draw)(s.data).mean(dtype=jax.numpy.float32) if render else s.obs.sum()
-            return (s, k), out
-
-        (_, _), outs = jax.lax.scan(body, (state, key_act), None, length=horizon)
-        return outs
-
-    fn = jax.jit(run)
-    jax.block_until_ready(fn(jax.random.key(0)))
-    best = float("inf")
-    for i in range(2):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(jax.random.key(i + 1)))
-        best = min(best, time.perf_counter() - t0)
-    return num_envs * horizon / best
+    draw = make_renderer(make_env(task).mj_model, height=size, width=size).render
+    return mjx_steps_per_s(task, num_envs, horizon, observe=draw if render else None)
 
 
 def main() -> None:

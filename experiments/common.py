@@ -145,16 +145,50 @@ def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = ()
     if summary is None:
         return  # stopped early (stop_after): resumed next time
     (run_dir / runner.CHECKPOINT).unlink(missing_ok=True)  # large; the results are written
+    write_seed_results(cell, run_dir, to_dict(cfg), summary, command, git_revision())
+
+
+def write_seed_results(cell: Cell, run_dir: Path, cfg: dict, summary: dict, command: str,
+                       git: str) -> None:
+    """Splits a finished run's summary and metrics into the cell's per-seed result files."""
     rows = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines() if ln]
     meta = {"experiment": cell.experiment, "task": cell.task, "method": cell.method,
-            "git": git_revision(), "card": summary["card"], "date": summary["date"],
+            "git": git, "card": summary["card"], "date": summary["date"],
             "command": command, "run_dir": str(run_dir.relative_to(ROOT))
             if run_dir.is_relative_to(ROOT) else str(run_dir),
-            "wall_s": summary["wall_s"], "seeds_in_run": count,
-            "timings_s": summary["timings_s"], "config": to_dict(cfg)}
+            "wall_s": summary["wall_s"], "seeds_in_run": len(summary["seeds"]),
+            "timings_s": summary["timings_s"], "config": cfg}
     for s in summary["seeds"]:
         curve = [{k: v for k, v in r.items() if k != "seed"} for r in rows if r["seed"] == s["seed"]]
         _write(cell.result(s["seed"]), {**meta, "seed": s["seed"], "test": s, "curve": curve})
+
+
+# settings that change how a run is made, not what it computes
+RUN_ONLY = ("run_dir", "resume", "progress", "checkpoint_every", "stop_after", "devices")
+
+
+def import_run(cell: Cell, run_dir: Path) -> list[int]:
+    """Adopts a finished run made outside the runner (e.g. by the training CLI) into a cell.
+
+    The run's config must equal the cell's (same task, overrides and seeds) up to RUN_ONLY.
+    Returns the seeds written. Raises ValueError when it does not match or has not finished.
+    """
+    from ddpgwb_jax.config import resolve, to_dict
+
+    for name in ("config.json", "summary.json", "metrics.jsonl"):
+        if not (run_dir / name).is_file():
+            raise ValueError(f"{run_dir} holds no {name}: not a finished run")
+    saved = json.loads((run_dir / "config.json").read_text())
+    want = json.loads(json.dumps(to_dict(resolve(  # as saved: tuples become lists
+        [f"task={cell.task}", *cell.overrides, f"seed={saved['seed']}", f"seeds={saved['seeds']}"]))))
+    diff = [k for k in want if k not in RUN_ONLY and want[k] != saved.get(k)]
+    if diff:
+        raise ValueError(f"{run_dir} differs from {cell.experiment}/{cell.task}/{cell.method} in "
+                         f"{diff[0]}: {saved.get(diff[0])!r} vs {want[diff[0]]!r}")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    write_seed_results(cell, run_dir, saved, summary, summary["command"],
+                       "unknown (imported run)")
+    return [s["seed"] for s in summary["seeds"]]
 
 
 def run_base(cell: Cell, episodes: int = 1000) -> None:
@@ -226,6 +260,8 @@ def main(default: str, argv: list[str] | None = None) -> int:
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra training overrides for every run (e.g. preset=quick)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--import-run", metavar="RUN_DIR", default="",
+                   help="adopt a finished training run into the (one) selected cell, then stop")
     args = p.parse_args(argv)
     tasks = args.tasks.split(",")
     bad = [t for t in tasks if t not in TASKS]
@@ -246,6 +282,20 @@ def main(default: str, argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if args.import_run:
+        train_cells = [c for c in cells if not c.controller]
+        if len(train_cells) != 1:
+            print(f"error: --import-run needs exactly one training cell selected (--tasks, "
+                  f"--methods), got {len(train_cells)}", file=sys.stderr)
+            return 2
+        try:
+            seeds = import_run(train_cells[0], Path(args.import_run))
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        c = train_cells[0]
+        print(f"imported seeds {seeds} into {c.experiment}/{c.task}/{c.method}")
+        return 0
     if args.missing:
         todo = [(c, c.missing()) for c in cells if c.missing()]
         for c, seeds in todo:

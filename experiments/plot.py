@@ -87,29 +87,35 @@ def ensemble_md() -> str:
     return _with_cards(lines, seen)
 
 
-def no_target_md() -> str:
-    lines = ["| task | DDPGwB test % | without target actor test % |", "|---|---|---|"]
+def _task_table(header: str, columns) -> str:
+    """One row per task; columns: [(load(task) -> docs, cell(task, docs) -> str)]."""
+    lines = [header, "|---" * (header.count("|") - 1) + "|"]
     seen = set()
     for t in TASKS:
-        with_t, without = load("table1", t, "ddpgwb"), load("no_target_actor", t, "without_target")
-        seen |= cards(with_t) | cards(without)
-        lines.append(f"| {TASK_TITLES[t]} | {stat(with_t, 'test_success')} | "
-                     f"{stat(without, 'test_success')} |")
+        cells = []
+        for load_fn, cell_fn in columns:
+            docs = load_fn(t)
+            seen |= cards(docs)
+            cells.append(cell_fn(t, docs))
+        lines.append(f"| {TASK_TITLES[t]} | " + " | ".join(cells) + " |")
     return _with_cards(lines, seen)
+
+
+def no_target_md() -> str:
+    return _task_table("| task | DDPGwB test % | without target actor test % |", [
+        (lambda t: load("table1", t, "ddpgwb"), lambda t, d: stat(d, "test_success")),
+        (lambda t: load("no_target_actor", t, "without_target"),
+         lambda t, d: stat(d, "test_success"))])
 
 
 def images_md() -> str:
-    lines = ["| task | image DDPGwB test % (ours) | paper |", "|---|---|---|"]
-    seen = set()
-    for t in TASKS:
-        docs = load("images", t, "ddpgwb_image")
-        seen |= cards(docs)
-        lines.append(f"| {TASK_TITLES[t]} | {stat(docs, 'test_success')} | {PAPER_IMAGES[t]} |")
-    return _with_cards(lines, seen)
+    return _task_table("| task | image DDPGwB test % (ours) | paper |", [
+        (lambda t: load("images", t, "ddpgwb_image"), lambda t, d: stat(d, "test_success")),
+        (lambda t: [], lambda t, d: f"{PAPER_IMAGES[t]}")])
 
 
 def _with_cards(lines: list[str], seen: set[str]) -> str:
-    note = ("Runs: " + "; ".join(sorted(seen))) if seen else "No results yet."
+    note = ("Runs: " + "; ".join(sorted(seen)) + ".") if seen else "No results yet."
     return "\n".join(lines) + "\n\n" + note + " Mean ± std over seeds (count in brackets).\n"
 
 

@@ -56,6 +56,14 @@ def test_runner_skips_done_seeds_and_resumes(tmp_path, monkeypatch, capsys):
     assert json.loads(cell.result(2).read_text())["seeds_in_run"] == 1
     assert json.loads(cell.result(1).read_text()) == doc  # untouched
 
+    # a finished run adopted into another cell of the same config; refused for another config
+    same = common.Cell("copy", "stacking", "ddpgwb", ("algo=ddpgwb", *TINY))
+    assert common.import_run(same, cell.folder / "runs" / "s0x3") == [0, 1, 2]
+    assert json.loads(same.result(1).read_text())["test"] == doc["test"]
+    other = common.Cell("copy", "stacking", "her", ("algo=her", *TINY))
+    with pytest.raises(ValueError, match="differs from copy/stacking/her in algo"):
+        common.import_run(other, cell.folder / "runs" / "s0x3")
+
     # the plots read only these files
     figures = tmp_path / "figures"
     assert plot.main(["--results", str(common.RESULTS), "--figures", str(figures)]) == 0
