@@ -15,6 +15,7 @@ from ddpgwb_jax import _xla
 
 _xla.configure()
 
+import dataclasses  # noqa: E402
 import datetime  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
@@ -37,15 +38,19 @@ def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, 
     resume = [a.partition("=")[2] for a in argv if a.startswith("resume=")]
     if resume:
         run_dir = Path(resume[-1])
-        others = [a for a in argv if not a.startswith(("resume=", "progress="))]
+        session = ("progress=", "stop_after=")  # how this session runs, not what it computes
+        others = [a for a in argv if not a.startswith(("resume=", *session))]
         if others:
-            raise ValueError(f"resume= continues a run with its saved config; drop {others[0]!r}")
+            raise ValueError(f"resume= continues a run with its saved config (only progress= and "
+                             f"stop_after= may change); drop {others[0]!r}")
         if not (run_dir / "config.json").is_file():
             raise FileNotFoundError(f"not a run directory (no config.json): {run_dir}")
         if not (run_dir / "checkpoint.msgpack").is_file():
             raise FileNotFoundError(f"no checkpoint to resume from in {run_dir}")
         cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
-        cfg = apply_overrides(cfg, [a for a in argv if a.startswith("progress=")])
+        # a resumed run goes to its end unless this session sets its own stop
+        cfg = apply_overrides(dataclasses.replace(cfg, stop_after=0),
+                              [a for a in argv if a.startswith(session)])
         return cfg, run_dir, True
     cfg = resolve(argv)
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")

@@ -1,5 +1,6 @@
 """The train CLI: presets, typed dotted overrides, and one-line errors before any work."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -62,6 +63,11 @@ def test_run_directories_are_checked(tmp_path):
         parse_args([f"resume={tmp_path / 'r'}", "seeds=3"])
     cfg, run_dir, resuming = parse_args([f"resume={tmp_path / 'r'}", "progress=false"])
     assert resuming and run_dir == tmp_path / "r" and cfg.progress is False
+    # a run split with stop_after=: resuming goes to the end, or to this session's own stop
+    saved = dataclasses.replace(TrainConfig(), stop_after=2)
+    (tmp_path / "r" / "config.json").write_text(json.dumps(to_dict(saved)))
+    assert parse_args([f"resume={tmp_path / 'r'}"])[0].stop_after == 0
+    assert parse_args([f"resume={tmp_path / 'r'}", "stop_after=5"])[0].stop_after == 5
 
 
 def test_default_run_directory_needs_no_existing_folder(tmp_path, monkeypatch):
