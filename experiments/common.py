@@ -213,6 +213,28 @@ def run_base(cell: Cell, episodes: int = 1000) -> None:
     _write(cell.result(0), doc)
 
 
+def import_evaluation(cell: Cell, path: Path, episodes: int = 1000) -> None:
+    """Adopts an evaluate-CLI result file (`out=`) into a base-controller cell.
+
+    Raises ValueError when the file lacks the cell's task / controller, or was made with another
+    episode count or step limit.
+    """
+    doc = json.loads(Path(path).read_text())
+    res = doc.get("tasks", {}).get(cell.task, {}).get(cell.controller)
+    if res is None:
+        raise ValueError(f"{path} holds no {cell.task} / {cell.controller} result")
+    if res["episodes"] != episodes or res["episode_length"] != cell.episode_length:
+        raise ValueError(f"{path}: {res['episodes']} episodes of {res['episode_length']} steps, "
+                         f"the cell needs {episodes} of {cell.episode_length}")
+    _write(cell.result(0), {
+        "experiment": cell.experiment, "task": cell.task, "method": cell.method, "seed": 0,
+        "git": "unknown (imported evaluation)", "card": doc["card"], "date": doc["date"],
+        "command": doc["command"], "wall_s": res["wall_s"],
+        "test": {"test_success": res["success_rate"], "train_success": res["success_rate"],
+                 "test_mean_steps": res["mean_steps"],
+                 "test_misbehaviour": res["misbehaviour_rate"], "episodes": episodes}})
+
+
 def cells_of(names: list[str], tasks) -> list[Cell]:
     unknown = [n for n in names if n not in EXPERIMENTS and n != "all"]
     if unknown:
@@ -261,7 +283,8 @@ def main(default: str, argv: list[str] | None = None) -> int:
                    help="extra training overrides for every run (e.g. preset=quick)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--import-run", metavar="RUN_DIR", default="",
-                   help="adopt a finished training run into the (one) selected cell, then stop")
+                   help="adopt a finished training run (a run directory) or an evaluate "
+                        "result file (base controllers) into the one selected cell, then stop")
     args = p.parse_args(argv)
     tasks = args.tasks.split(",")
     bad = [t for t in tasks if t not in TASKS]
@@ -282,6 +305,20 @@ def main(default: str, argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if args.import_run and Path(args.import_run).is_file():  # an evaluate-CLI result file
+        base_cells = [c for c in cells if c.controller]
+        if len(base_cells) != 1:
+            print(f"error: importing an evaluation needs exactly one base-controller cell "
+                  f"selected (--tasks, --methods), got {len(base_cells)}", file=sys.stderr)
+            return 2
+        try:
+            import_evaluation(base_cells[0], Path(args.import_run))
+        except (ValueError, KeyError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        c = base_cells[0]
+        print(f"imported {args.import_run} into {c.experiment}/{c.task}/{c.method}")
+        return 0
     if args.import_run:
         train_cells = [c for c in cells if not c.controller]
         if len(train_cells) != 1:

@@ -83,3 +83,22 @@ def test_cli_errors(capsys):
     assert "unknown task 'stackin'" in capsys.readouterr().err
     assert common.main("table1", ["--set", "agent.hiden=3"]) == 2
     assert "unknown key 'agent.hiden'" in capsys.readouterr().err
+
+
+def test_import_evaluation(tmp_path, monkeypatch):
+    monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
+    cell = common.Cell("table1", "stacking", "base", controller="default", seeds=1)
+    res = {"episodes": 1000, "success_rate": 0.9, "mean_steps": 70.0, "misbehaviour_rate": 0.01,
+           "mean_return": 0.9, "episode_length": 100, "wall_s": 3.0}
+    doc = {"card": "X", "date": "2026-12-14", "command": "python -m ddpgwb_jax.evaluate ...",
+           "tasks": {"stacking": {"default": res}}}
+    path = tmp_path / "eval.json"
+    path.write_text(json.dumps(doc))
+    common.import_evaluation(cell, path)
+    assert cell.missing() == []
+    assert json.loads(cell.result(0).read_text())["test"]["test_success"] == 0.9
+    path.write_text(json.dumps({**doc, "tasks": {"stacking": {"default": {**res, "episodes": 100}}}}))
+    with pytest.raises(ValueError, match="100 episodes of 100 steps, the cell needs 1000"):
+        common.import_evaluation(cell, path)
+    with pytest.raises(ValueError, match="holds no stacking / base0 result"):
+        common.import_evaluation(common.Cell("e", "stacking", "b0", controller="base0"), path)
