@@ -267,6 +267,28 @@ def run_cells(cells: list[Cell], max_runs: int = 0, extra: tuple[str, ...] = (),
     return runs
 
 
+def _import_cli(cells: list[Cell], path: Path) -> int:
+    """--import-run: an evaluate result file into a base cell, or a run directory into a training
+    cell; exactly one such cell must be selected."""
+    import sys
+
+    evaluation = path.is_file()
+    kind = "base-controller" if evaluation else "training"
+    chosen = [c for c in cells if bool(c.controller) == evaluation]
+    try:
+        if len(chosen) != 1:
+            raise ValueError(f"--import-run of {path} needs exactly one {kind} cell selected "
+                             f"(--tasks, --methods), got {len(chosen)}")
+        c = chosen[0]
+        what = import_evaluation(c, path) if evaluation else import_run(c, path)
+    except (ValueError, KeyError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"imported {path}{'' if evaluation else f' (seeds {what})'} into "
+          f"{c.experiment}/{c.task}/{c.method}")
+    return 0
+
+
 def main(default: str, argv: list[str] | None = None) -> int:
     """CLI shared by the experiment scripts (`default`: the script's experiment)."""
     import argparse
@@ -305,34 +327,8 @@ def main(default: str, argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    if args.import_run and Path(args.import_run).is_file():  # an evaluate-CLI result file
-        base_cells = [c for c in cells if c.controller]
-        if len(base_cells) != 1:
-            print(f"error: importing an evaluation needs exactly one base-controller cell "
-                  f"selected (--tasks, --methods), got {len(base_cells)}", file=sys.stderr)
-            return 2
-        try:
-            import_evaluation(base_cells[0], Path(args.import_run))
-        except (ValueError, KeyError) as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
-        c = base_cells[0]
-        print(f"imported {args.import_run} into {c.experiment}/{c.task}/{c.method}")
-        return 0
     if args.import_run:
-        train_cells = [c for c in cells if not c.controller]
-        if len(train_cells) != 1:
-            print(f"error: --import-run needs exactly one training cell selected (--tasks, "
-                  f"--methods), got {len(train_cells)}", file=sys.stderr)
-            return 2
-        try:
-            seeds = import_run(train_cells[0], Path(args.import_run))
-        except ValueError as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
-        c = train_cells[0]
-        print(f"imported seeds {seeds} into {c.experiment}/{c.task}/{c.method}")
-        return 0
+        return _import_cli(cells, Path(args.import_run))
     if args.missing:
         todo = [(c, c.missing()) for c in cells if c.missing()]
         for c, seeds in todo:
