@@ -168,6 +168,29 @@ def resolve(argv: list[str]) -> TrainConfig:
     return validate(cfg)
 
 
+# How one session runs a (resumed) run, not what it computes.
+SESSION_KEYS = ("progress", "stop_after")
+
+
+def session_overrides(argv: list[str]) -> list[str]:
+    """The arguments among argv that set SESSION_KEYS."""
+    return [a for a in argv if a.partition("=")[0] in SESSION_KEYS]
+
+
+def for_session(saved: TrainConfig, argv: list[str]) -> TrainConfig:
+    """A saved run's config for the session that resumes it: it runs to the end
+    (stop_after 0) unless argv sets this session's own stop; progress may change too.
+
+    Raises:
+      ValueError: argv sets anything beyond SESSION_KEYS.
+    """
+    others = [a for a in argv if a not in session_overrides(argv)]
+    if others:
+        raise ValueError(f"resume= continues a run with its saved config (only "
+                         f"{'= and '.join(SESSION_KEYS)}= may change); drop {others[0]!r}")
+    return validate(apply_overrides(dataclasses.replace(saved, stop_after=0), argv))
+
+
 def to_dict(cfg: TrainConfig) -> dict:
     """The config as plain JSON-able data (tuples become lists)."""
     return dataclasses.asdict(cfg)

@@ -26,6 +26,7 @@ from pathlib import Path  # noqa: E402
 from ddpgwb_jax.cli import parse_overrides  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS as VARIANTS  # noqa: E402
 from ddpgwb_jax.names import TASK_NAMES as TASKS  # noqa: E402
+from ddpgwb_jax.names import POLICY_FILE  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,8 +55,8 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
         if not Path(cfg.policy, "config.json").is_file():
             raise ValueError(f"unknown policy {cfg.policy!r}; valid policies: "
                              f"{', '.join(VARIANTS)}, all, or a training run's directory")
-        if not Path(cfg.policy, "policy.msgpack").is_file():
-            raise ValueError(f"{cfg.policy} holds no policy.msgpack: the run has not finished")
+        if not Path(cfg.policy, POLICY_FILE).is_file():
+            raise ValueError(f"{cfg.policy} holds no {POLICY_FILE}: the run has not finished")
         run_task = json.loads(Path(cfg.policy, "config.json").read_text())["task"]
         if any(a.startswith("task=") for a in argv) and cfg.task != run_task:
             raise ValueError(f"the run in {cfg.policy} trained on {run_task}, not {cfg.task}")
@@ -75,20 +76,34 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
     return cfg
 
 
+def _chunked(fn, cfg: EvaluateConfig, limit: int, *args) -> dict:
+    """Runs `fn(*args, key)` over cfg.episodes in chunks (one compile) -> summary with timing."""
+    import jax
+
+    from ddpgwb_jax.evaluation import summarize
+
+    t0 = time.perf_counter()
+    key = jax.random.key(cfg.seed)
+    parts = [fn(*args, jax.random.fold_in(key, i))
+             for i in range(cfg.episodes // (cfg.chunk or cfg.episodes))]
+    metrics = jax.block_until_ready(jax.tree.map(lambda *x: jax.numpy.concatenate(x), *parts))
+    return {**summarize(metrics), "episode_length": limit,
+            "wall_s": round(time.perf_counter() - t0, 2)}
+
+
 def evaluate_controllers(task: str, variants, cfg: EvaluateConfig) -> dict:
     """Evaluates base-controller variants of one task with a single compiled program."""
     import jax
 
     from ddpgwb_jax.controllers import CONTROLLERS, template_action
     from ddpgwb_jax.envs import EnvConfig, make_env
-    from ddpgwb_jax.evaluation import evaluate, summarize
+    from ddpgwb_jax.evaluation import evaluate
 
     horizon = max(cfg.episode_length, cfg.ensemble_length)
     env = make_env(task, EnvConfig(episode_length=horizon))
-
     chunk = cfg.chunk or cfg.episodes
 
-    def run(params, key, limit):  # numbers and limit are traced: all variants share one compile
+    def run(params, limit, key):  # numbers and limit are traced: all variants share one compile
         policy = lambda obs: template_action(obs, params)  # noqa: E731
         return evaluate(policy, env, key, chunk, step_limit=limit)
 
@@ -96,51 +111,41 @@ def evaluate_controllers(task: str, variants, cfg: EvaluateConfig) -> dict:
     out = {}
     for v in variants:
         limit = cfg.episode_length if v == "default" else cfg.ensemble_length
-        t0 = time.perf_counter()
-        key = jax.random.key(cfg.seed)
-        parts = [fn(CONTROLLERS[task][v], jax.random.fold_in(key, i), limit)
-                 for i in range(cfg.episodes // chunk)]
-        metrics = jax.block_until_ready(jax.tree.map(lambda *x: jax.numpy.concatenate(x), *parts))
-        out[v] = {**summarize(metrics), "episode_length": limit,
-                  "wall_s": round(time.perf_counter() - t0, 2)}
+        out[v] = _chunked(fn, cfg, limit, CONTROLLERS[task][v], limit)
     return out
 
 
 def make_policy(task: str, policy: str, cfg: EvaluateConfig):
-    """(env, policy fn, whether it takes frames) for a base controller or a trained run."""
+    """(env, policy fn, image size or None) for a base controller or a trained run.
+
+    The image size is set for image policies: they take `(obs, frames)` rendered at that size.
+    """
     from ddpgwb_jax.controllers import make_controller
     from ddpgwb_jax.envs import EnvConfig, make_env
 
     if policy in VARIANTS:
         limit = cfg.episode_length if policy == "default" else cfg.ensemble_length
-        return make_env(task, EnvConfig(episode_length=limit)), make_controller(task, policy), False
+        return make_env(task, EnvConfig(episode_length=limit)), make_controller(task, policy), None
     from ddpgwb_jax.policies import load_policy
 
     trained = load_policy(policy, cfg.policy_seed)
     env = make_env(task, EnvConfig(episode_length=trained.cfg.episode_length))
-    return env, trained.act, trained.image
+    return env, trained.act, trained.cfg.image_size if trained.image else None
 
 
 def evaluate_trained(task: str, cfg: EvaluateConfig) -> dict:
     """Evaluates a trained run's best actor (one seed) on its task."""
     import jax
 
-    from ddpgwb_jax.evaluation import evaluate, summarize
+    from ddpgwb_jax.evaluation import evaluate
     from ddpgwb_jax.render import make_renderer
 
-    env, policy, image = make_policy(task, cfg.policy, cfg)
-    run_cfg = json.loads(Path(cfg.policy, "config.json").read_text())
-    render = make_renderer(env.mj_model, height=run_cfg["image_size"],
-                           width=run_cfg["image_size"]).render if image else None
+    env, policy, size = make_policy(task, cfg.policy, cfg)
+    render = None if size is None else make_renderer(env.mj_model, height=size, width=size).render
     chunk = cfg.chunk or cfg.episodes
     fn = jax.jit(lambda key: evaluate(policy, env, key, chunk, render=render))
-    t0 = time.perf_counter()
-    key = jax.random.key(cfg.seed)
-    parts = [fn(jax.random.fold_in(key, i)) for i in range(cfg.episodes // chunk)]
-    metrics = jax.block_until_ready(jax.tree.map(lambda *x: jax.numpy.concatenate(x), *parts))
     name = f"{Path(cfg.policy).name}/seed{cfg.policy_seed}"
-    return {name: {**summarize(metrics), "episode_length": env.config.episode_length,
-                   "wall_s": round(time.perf_counter() - t0, 2)}}
+    return {name: _chunked(fn, cfg, env.config.episode_length)}
 
 
 def write_video(cfg: EvaluateConfig) -> None:
@@ -151,11 +156,9 @@ def write_video(cfg: EvaluateConfig) -> None:
     from ddpgwb_jax import video
     from ddpgwb_jax.render import make_renderer
 
-    env, policy, image = make_policy(cfg.task, cfg.policy, cfg)
-    size = 128
-    if image:
-        size = json.loads(Path(cfg.policy, "config.json").read_text())["image_size"]
-    render = make_renderer(env.mj_model, height=size, width=size).render
+    env, policy, size = make_policy(cfg.task, cfg.policy, cfg)
+    image = size is not None
+    render = make_renderer(env.mj_model, height=size or 128, width=size or 128).render
     frames, length = jax.jit(lambda k: video.record(policy, env, k, cfg.video_episodes, render,
                                                     image))(jax.random.key(cfg.seed))
     video.write(cfg.video, video.to_clip(np.asarray(frames), np.asarray(length)))
@@ -173,19 +176,18 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     tasks = list(TASKS) if cfg.task == "all" else [cfg.task]
+    trained = cfg.policy not in (*VARIANTS, "all")  # a run directory
     variants = list(VARIANTS) if cfg.policy == "all" else [cfg.policy]
-    if cfg.policy not in VARIANTS and cfg.policy != "all":
-        variants = []
     dev = jax.devices()[0]
     print(f"{cfg.episodes} episodes each on {getattr(dev, 'device_kind', dev.platform)}")
     print("| task | policy | step limit | success | mean steps (successes) | misbehaviour | wall s |")
     print("|---|---|---|---|---|---|---|")
     results = {}
     for task in tasks:
-        if cfg.policy in VARIANTS or cfg.policy == "all":
-            results[task] = evaluate_controllers(task, variants, cfg)
-        else:
+        if trained:
             results[task] = evaluate_trained(task, cfg)
+        else:
+            results[task] = evaluate_controllers(task, variants, cfg)
         for v, r in results[task].items():
             print(f"| {task} | {v} | {r['episode_length']} | {r['success_rate']:.2%} | {r['mean_steps']:.1f} | "
                   f"{r['misbehaviour_rate']:.2%} | {r['wall_s']} |", flush=True)

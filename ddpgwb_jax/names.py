@@ -2,3 +2,5 @@
 
 TASK_NAMES = ("stacking", "block_cup", "cup_cup")
 CONTROLLER_VARIANTS = ("default", "base0", "base1")
+
+POLICY_FILE = "policy.msgpack"  # a finished run's best actors, next to its config.json

@@ -15,17 +15,13 @@ import jax
 from ddpgwb_jax import checkpoint
 from ddpgwb_jax.config import TrainConfig, from_dict
 
-POLICY_FILE = "policy.msgpack"
+from ddpgwb_jax.names import POLICY_FILE
 
 
 class TrainedPolicy(NamedTuple):
     cfg: TrainConfig  # the run's config
     act: Callable  # obs -> action, or (obs, frames) -> action
     image: bool  # the policy takes frames too
-
-
-def is_run_dir(path: str) -> bool:
-    return (Path(path) / "config.json").is_file()
 
 
 def load_policy(run_dir: str | Path, seed_index: int = 0) -> TrainedPolicy:

@@ -17,10 +17,10 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ddpgwb_jax import checkpoint, distributed
 from ddpgwb_jax.config import TrainConfig, to_dict
+from ddpgwb_jax.names import POLICY_FILE
 from ddpgwb_jax.training import PeriodRecord, make_train, seed_keys
 
 CHECKPOINT = "checkpoint.msgpack"
-POLICY_FILE = "policy.msgpack"  # the same name as ddpgwb_jax.policies.POLICY_FILE
 
 
 def _write_json(path: Path, doc: dict) -> None:

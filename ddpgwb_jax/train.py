@@ -15,15 +15,13 @@ from ddpgwb_jax import _xla
 
 _xla.configure()
 
-import dataclasses  # noqa: E402
 import datetime  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from ddpgwb_jax.cli import apply_overrides  # noqa: E402
-from ddpgwb_jax.config import TrainConfig, from_dict, resolve  # noqa: E402
+from ddpgwb_jax.config import TrainConfig, for_session, from_dict, resolve  # noqa: E402
 
 
 def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, Path, bool]:
@@ -38,19 +36,13 @@ def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, 
     resume = [a.partition("=")[2] for a in argv if a.startswith("resume=")]
     if resume:
         run_dir = Path(resume[-1])
-        session = ("progress=", "stop_after=")  # how this session runs, not what it computes
-        others = [a for a in argv if not a.startswith(("resume=", *session))]
-        if others:
-            raise ValueError(f"resume= continues a run with its saved config (only progress= and "
-                             f"stop_after= may change); drop {others[0]!r}")
+        rest = [a for a in argv if not a.startswith("resume=")]
+        for_session(TrainConfig(), rest)  # a bad argument fails before the files are read
         if not (run_dir / "config.json").is_file():
             raise FileNotFoundError(f"not a run directory (no config.json): {run_dir}")
         if not (run_dir / "checkpoint.msgpack").is_file():
             raise FileNotFoundError(f"no checkpoint to resume from in {run_dir}")
-        cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
-        # a resumed run goes to its end unless this session sets its own stop
-        cfg = apply_overrides(dataclasses.replace(cfg, stop_after=0),
-                              [a for a in argv if a.startswith(session)])
+        cfg = for_session(from_dict(json.loads((run_dir / "config.json").read_text())), rest)
         return cfg, run_dir, True
     cfg = resolve(argv)
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")

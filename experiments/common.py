@@ -126,7 +126,7 @@ def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = ()
                  progress: bool = True, env=None, controllers=None) -> None:
     """Trains seeds first..first+count-1 of a cell in one run and writes their result files."""
     from ddpgwb_jax import runner
-    from ddpgwb_jax.config import from_dict, resolve, to_dict
+    from ddpgwb_jax.config import for_session, from_dict, resolve, session_overrides, to_dict
 
     run_dir = cell.folder / "runs" / f"s{first}x{count}"
     argv = [f"task={cell.task}", *cell.overrides, *extra, f"seed={first}", f"seeds={count}",
@@ -134,9 +134,9 @@ def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = ()
     command = "python -m ddpgwb_jax.train " + " ".join(argv)
     resume = (run_dir / runner.CHECKPOINT).is_file() and (run_dir / "config.json").is_file()
     cfg = resolve(argv)
-    if resume:  # the saved config, but this call's stop and progress settings
+    if resume:  # the saved config, with this call's session settings (stop, progress)
         saved = from_dict(json.loads((run_dir / "config.json").read_text()))
-        cfg = dataclasses.replace(saved, stop_after=cfg.stop_after, progress=cfg.progress)
+        cfg = for_session(saved, session_overrides(argv))
     else:
         if run_dir.exists():
             shutil.rmtree(run_dir)  # a run that died before its first checkpoint
@@ -191,6 +191,16 @@ def import_run(cell: Cell, run_dir: Path) -> list[int]:
     return [s["seed"] for s in summary["seeds"]]
 
 
+def _write_base(cell: Cell, res: dict, episodes: int, meta: dict) -> None:
+    """A base-controller cell's one result file (evaluation seed 0) from an evaluate() summary."""
+    _write(cell.result(0), {
+        "experiment": cell.experiment, "task": cell.task, "method": cell.method, "seed": 0,
+        **meta, "wall_s": res["wall_s"],
+        "test": {"test_success": res["success_rate"], "train_success": res["success_rate"],
+                 "test_mean_steps": res["mean_steps"],
+                 "test_misbehaviour": res["misbehaviour_rate"], "episodes": episodes}})
+
+
 def run_base(cell: Cell, episodes: int = 1000) -> None:
     """Evaluates a base controller (a cell of one 'seed': the evaluation seed 0)."""
     import jax
@@ -201,16 +211,13 @@ def run_base(cell: Cell, episodes: int = 1000) -> None:
                          episode_length=cell.episode_length, ensemble_length=cell.episode_length)
     res = evaluate_controllers(cell.task, [cell.controller], cfg)[cell.controller]
     dev = jax.devices()[0]
-    doc = {"experiment": cell.experiment, "task": cell.task, "method": cell.method, "seed": 0,
-           "git": git_revision(), "card": getattr(dev, "device_kind", dev.platform),
-           "date": datetime.date.today().isoformat(),
-           "command": f"python -m ddpgwb_jax.evaluate task={cell.task} policy={cell.controller} "
-                      f"episodes={episodes} seed=0 ensemble_length={cell.episode_length}",
-           "wall_s": res["wall_s"],
-           "test": {"test_success": res["success_rate"], "train_success": res["success_rate"],
-                    "test_mean_steps": res["mean_steps"],
-                    "test_misbehaviour": res["misbehaviour_rate"], "episodes": episodes}}
-    _write(cell.result(0), doc)
+    command = (f"python -m ddpgwb_jax.evaluate task={cell.task} policy={cell.controller} "
+               f"episodes={episodes} seed=0 episode_length={cell.episode_length} "
+               f"ensemble_length={cell.episode_length}")
+    _write_base(cell, res, episodes, {"git": git_revision(),
+                                      "card": getattr(dev, "device_kind", dev.platform),
+                                      "date": datetime.date.today().isoformat(),
+                                      "command": command})
 
 
 def import_evaluation(cell: Cell, path: Path, episodes: int = 1000) -> None:
@@ -226,13 +233,8 @@ def import_evaluation(cell: Cell, path: Path, episodes: int = 1000) -> None:
     if res["episodes"] != episodes or res["episode_length"] != cell.episode_length:
         raise ValueError(f"{path}: {res['episodes']} episodes of {res['episode_length']} steps, "
                          f"the cell needs {episodes} of {cell.episode_length}")
-    _write(cell.result(0), {
-        "experiment": cell.experiment, "task": cell.task, "method": cell.method, "seed": 0,
-        "git": "unknown (imported evaluation)", "card": doc["card"], "date": doc["date"],
-        "command": doc["command"], "wall_s": res["wall_s"],
-        "test": {"test_success": res["success_rate"], "train_success": res["success_rate"],
-                 "test_mean_steps": res["mean_steps"],
-                 "test_misbehaviour": res["misbehaviour_rate"], "episodes": episodes}})
+    _write_base(cell, res, episodes, {"git": "unknown (imported evaluation)", "card": doc["card"],
+                                      "date": doc["date"], "command": doc["command"]})
 
 
 def cells_of(names: list[str], tasks) -> list[Cell]:

@@ -8,6 +8,7 @@ and docs/<task>_<policy>.gif (one episode, views side by side).
 """
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -53,8 +54,6 @@ def main() -> None:
             write_video(EvaluateConfig(task=task, policy="default", seed=args.seed,
                                        video=str(DOCS / f"{task}_base.gif"), video_episodes=1))
     for run in args.policy:
-        import json
-
         task = json.loads((Path(run) / "config.json").read_text())["task"]
         write_video(EvaluateConfig(task=task, policy=run, seed=args.seed,
                                    video=str(DOCS / f"{task}_{Path(run).name}.gif"),
