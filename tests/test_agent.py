@@ -73,3 +73,34 @@ def test_noise_is_added_and_clipped(key):
     acts, _ = jax.vmap(agent.explore, in_axes=(None, None, None, 0))(
         agent.init(key), jnp.ones(OBS), 1.0, jax.random.split(key, 64))
     assert float(jnp.max(jnp.abs(acts))) == 1.0 and float(jnp.std(acts)) > 0.5
+
+
+@pytest.mark.parametrize("base_bootstrap", [True, False])
+def test_update_metrics_match_the_losses_computed_pass_by_pass(key, base_bootstrap):
+    """The fused critic passes give the targets and losses of one pass per candidate action."""
+    from ddpgwb_jax.agent import losses
+    from ddpgwb_jax.agent.networks import Actor, Critic
+
+    cfg = AgentConfig(hidden=16, base_bootstrap=base_bootstrap)
+    agent = make_agent(cfg, OBS, ACT, BASES)
+    state = agent.init(key)
+    data = batch(jax.random.key(4))
+    _, m = jax.jit(agent.update)(state, data)
+    actor, critic = Actor(act_dim=ACT, hidden=(16, 16)), Critic(hidden=(16, 16))
+    q_next = lambda a: critic.apply(state.target_critic_params, data.next_obs, a)  # noqa: E731
+    best = q_next(actor.apply(state.target_actor_params, data.next_obs))
+    for b in BASES if base_bootstrap else []:
+        best = jnp.maximum(best, q_next(jnp.broadcast_to(b(None), (B, ACT))))
+    target = data.reward + cfg.gamma * (1.0 - data.terminated) * best
+    q = critic.apply(state.critic_params, data.obs, data.action)
+    np.testing.assert_allclose(m["target"], jnp.mean(target), rtol=1e-5)
+    np.testing.assert_allclose(m["critic_loss"], jnp.mean((q - target) ** 2), rtol=1e-4)
+    # the actor step sees the critic after its own step: recompute that critic's Q-values
+    new, _ = jax.jit(agent.update)(state, data)
+    mu = actor.apply(state.actor_params, data.obs)
+    q_fn = lambda a: critic.apply(new.critic_params, data.obs, a)  # noqa: E731
+    base = jnp.stack([jnp.broadcast_to(b(None), (B, ACT)) for b in BASES], axis=1)
+    q_base = jnp.stack([q_fn(base[:, k]) for k in range(len(BASES))], axis=1)
+    loss, ref = losses.actor_loss(mu, q_fn(mu), base, q_base, cfg.bc_lambda)
+    np.testing.assert_allclose(m["actor_loss"], loss, rtol=1e-4, atol=1e-7)
+    np.testing.assert_allclose(m["bc_mask"], ref["bc_mask"], rtol=1e-6)

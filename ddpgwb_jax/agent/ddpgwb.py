@@ -164,12 +164,14 @@ def make_agent(
         q_tm1 = critic.apply(critic_params, batch.obs, batch.action)
         next_actor = state.target_actor_params if cfg.target_actor else state.actor_params
         a_t = pi(next_actor, batch.next_obs, batch.next_frames)
-        q_t_actor = critic.apply(state.target_critic_params, batch.next_obs, a_t)
-        if uses_base:
+        if uses_base:  # one target-critic pass over mu'(s') and the K base actions
+            candidates = jnp.concatenate([a_t[:, None], base_t], axis=1)  # [B, K + 1, A]
             next_obs_k = jnp.broadcast_to(batch.next_obs[:, None],
-                                          (*base_t.shape[:2], net_obs_dim))
-            q_t_base = critic.apply(state.target_critic_params, next_obs_k, base_t)
+                                          (*candidates.shape[:2], net_obs_dim))
+            q_t = critic.apply(state.target_critic_params, next_obs_k, candidates)
+            q_t_actor, q_t_base = q_t[:, 0], q_t[:, 1:]
         else:  # plain DDPG target: no critic pass over base actions
+            q_t_actor = critic.apply(state.target_critic_params, batch.next_obs, a_t)
             q_t_base = jnp.zeros(base_t.shape[:2])
         target = jax.vmap(losses.bootstrap_target, in_axes=(0, 0, 0, 0, None, None))(
             batch.reward, batch.terminated, q_t_actor, q_t_base, cfg.gamma,
@@ -180,10 +182,12 @@ def make_agent(
     def actor_loss_fn(actor_params, critic_params, obs: jax.Array, frames: jax.Array | None,
                       guide: jax.Array, allowed: jax.Array):
         a = pi(actor_params, obs, frames)
-        q_a = critic.apply(critic_params, obs, a)
-        obs_k = jnp.broadcast_to(obs[:, None], (*guide.shape[:2], net_obs_dim))
+        # one critic pass over mu(s) and the guide actions (constants: no gradient through them)
+        candidates = jnp.concatenate([a[:, None], jax.lax.stop_gradient(guide)], axis=1)
+        obs_k = jnp.broadcast_to(obs[:, None], (*candidates.shape[:2], net_obs_dim))
+        q = critic.apply(critic_params, obs_k, candidates)  # [B, K + 1]
         # Only allowed rows may clone (DDPGfD: demo transitions); others never beat mu(s).
-        q_g = jnp.where(allowed[:, None], critic.apply(critic_params, obs_k, guide), -jnp.inf)
+        q_a, q_g = q[:, 0], jnp.where(allowed[:, None], q[:, 1:], -jnp.inf)
         bc_on = cfg.bc_filter and algo != "residual"
         loss, metrics = losses.actor_loss(a, q_a, guide, q_g, cfg.bc_lambda, bc_on)
         return loss, {**metrics, "actor_loss": loss}
@@ -201,7 +205,7 @@ def make_agent(
         """
         n = batch.obs.shape[0]
         if uses_base:
-            base_tm1, base_t = base_actions(batch.obs), base_actions(batch.next_obs)
+            base_tm1, base_t = base_actions(jnp.stack([batch.obs, batch.next_obs]))  # one pass
             allowed = jnp.ones(n, bool)
         else:  # the guide is the stored action; only demos may be cloned
             base_tm1 = base_t = batch.action[:, None]
