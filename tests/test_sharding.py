@@ -16,8 +16,9 @@ def test_sharded_seeds_match_one_device(tmp_path):
     assert result["num_devices"] == 4
     assert result["devices"] == {"all": 4, "1": 1}
     assert result["same_counts"]
-    # one seed per device vs four seeds batched on one: float rounding only (see test_train)
-    assert result["max_param_diff"] < 1e-5
+    # one seed per device vs four seeds batched on one: float rounding only, amplified over the
+    # period's updates (measured 4.8e-4; see test_train); another seed's weights differ by O(1)
+    assert result["max_param_diff"] < 2e-3
 
 
 def test_two_processes_match_one(tmp_path):
