@@ -35,6 +35,7 @@ class AgentConfig:
     base_bootstrap: bool = True  # max over base actions in the critic target (Eq. 3 / 7)
     bc_filter: bool = True  # Q-filtered behaviour cloning in the actor loss (Eq. 4 / 8)
     target_actor: bool = True  # use the target actor in the critic target (else the online one)
+    obs_norm: bool = False  # scale the networks' inputs by the env's fixed centre and spread
 
 
 @dataclasses.dataclass(frozen=True)

@@ -47,7 +47,8 @@ def load_policy(run_dir: str | Path, seed_index: int = 0) -> TrainedPolicy:
     image = cfg.obs == "image"
     agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo,
                        her.GOAL_OFFSET.get(cfg.task) if cfg.algo == "her" else None,
-                       (2, cfg.image_size, cfg.image_size, 3) if image else None)
+                       (2, cfg.image_size, cfg.image_size, 3) if image else None,
+                       getattr(env, "obs_scale", None))
     template = jax.eval_shape(lambda k: jax.vmap(agent.init)(k).actor_params, seed_keys(cfg))
     params, _ = checkpoint.restore(run_dir / POLICY_FILE, template)
     params = jax.tree.map(lambda x: x[seed_index], params)

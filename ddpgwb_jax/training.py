@@ -138,7 +138,7 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         image_shape = None
         buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size)
     agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo, goal_offset,
-                       image_shape)
+                       image_shape, getattr(env, "obs_scale", None))
     sample = buffer.sample
     if cfg.algo == "her":
         sample = her.make_her_sampler(cfg.buffer_capacity, cfg.agent.batch_size, cfg.num_envs,

@@ -104,3 +104,24 @@ def test_update_metrics_match_the_losses_computed_pass_by_pass(key, base_bootstr
     loss, ref = losses.actor_loss(mu, q_fn(mu), base, q_base, cfg.bc_lambda)
     np.testing.assert_allclose(m["actor_loss"], loss, rtol=1e-4, atol=1e-7)
     np.testing.assert_allclose(m["bc_mask"], ref["bc_mask"], rtol=1e-6)
+
+
+def test_obs_norm_feeds_both_networks_the_scaled_observation(key):
+    centre, spread = jnp.array([1.0, -2.0, 0.5]), jnp.array([2.0, 0.5, 4.0])
+    scaled = make_agent(AgentConfig(hidden=16, obs_norm=True), OBS, ACT, BASES,
+                        obs_scale=(centre, spread))
+    plain = make_agent(AgentConfig(hidden=16), OBS, ACT, BASES)
+    state = scaled.init(key)
+    data = batch(jax.random.key(5))
+    z = lambda o: (o - centre) / spread  # noqa: E731
+    np.testing.assert_allclose(scaled.act(state.actor_params, data.obs[0]),
+                               plain.act(state.actor_params, z(data.obs[0])), rtol=1e-6)
+    assert not np.allclose(scaled.act(state.actor_params, data.obs[0]),
+                           plain.act(state.actor_params, data.obs[0]))
+    # the update sees the same Q-values: bases are constants, so only the inputs move
+    _, m_scaled = scaled.update(state, data)
+    _, m_plain = plain.update(state, data._replace(obs=z(data.obs), next_obs=z(data.next_obs)))
+    for k in ("critic_loss", "target", "actor_loss", "bc_mask"):
+        np.testing.assert_allclose(m_scaled[k], m_plain[k], rtol=1e-5, atol=1e-7)
+    with pytest.raises(ValueError, match="obs_norm"):
+        make_agent(AgentConfig(obs_norm=True), OBS, ACT, BASES)

@@ -59,6 +59,7 @@ def make_agent(
     algo: str = "ddpgwb",
     goal_offset=None,
     image_shape: tuple[int, ...] | None = None,
+    obs_scale: tuple | None = None,
 ) -> Agent:
     """Builds the DDPGwB agent.
 
@@ -77,6 +78,9 @@ def make_agent(
         sees (with the proprioception at the head of obs); the critic and the base controllers
         keep the state. `act`, `explore` then take the frames and batches carry `frames` and
         `next_frames`.
+      obs_scale: (centre, spread) of the observation entries [obs_dim] each; with
+        `cfg.obs_norm` both networks see (obs - centre) / spread (HER's goal is scaled like
+        the position of object 0).
 
     Returns:
       Agent(init, explore, act, update).
@@ -97,6 +101,18 @@ def make_agent(
     if image_shape is not None and algo != "ddpgwb":
         raise ValueError(f"image observations are supported for ddpgwb, not {algo}")
     uses_base = algo == "ddpgwb"  # base actions in exploration, target and BC
+    if cfg.obs_norm:
+        if obs_scale is None or image_shape is not None:
+            raise ValueError("agent.obs_norm needs a state-observation env with an obs_scale")
+        centre, spread = (jnp.asarray(x, jnp.float32) for x in obs_scale)
+        if algo == "her":  # the goal is a position of object 0 (entries 8:11)
+            centre, spread = (jnp.concatenate([x, x[8:11]]) for x in (centre, spread))
+
+        def norm(net_obs):
+            return (net_obs - centre) / spread
+    else:
+        def norm(net_obs):
+            return net_obs
     if image_shape is None:
         actor = Actor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden))
     else:
@@ -105,9 +121,13 @@ def make_agent(
     def pi(actor_params, net_obs: jax.Array, frames: jax.Array | None) -> jax.Array:
         """mu from the network's input: the state (with HER's goal), or frames + proprio."""
         if image_shape is None:
-            return actor.apply(actor_params, net_obs)
+            return actor.apply(actor_params, norm(net_obs))
         return actor.apply(actor_params, frames, net_obs)
     critic = Critic(hidden=(cfg.hidden, cfg.hidden))
+
+    def q_value(critic_params, net_obs: jax.Array, action: jax.Array) -> jax.Array:
+        return critic.apply(critic_params, norm(net_obs), action)
+
     actor_opt, critic_opt = optax.adam(cfg.actor_lr), optax.adam(cfg.critic_lr)
 
     def base_actions(obs: jax.Array) -> jax.Array:
@@ -141,7 +161,7 @@ def make_agent(
         key_mix, key_member, key_noise = jax.random.split(key, 3)
         noise = cfg.noise_std * jax.random.normal(key_noise, (act_dim,))
         if algo == "residual":
-            residual = jnp.clip(actor.apply(state.actor_params, obs) + noise, -1.0, 1.0)
+            residual = jnp.clip(pi(state.actor_params, obs, None) + noise, -1.0, 1.0)
             return jnp.clip(controllers[0](obs) + residual, -1.0, 1.0), residual
         if algo in ("ddpgfd", "her"):  # plain DDPG exploration
             action = jnp.clip(pi(state.actor_params, policy_input(obs), frames) + noise, -1, 1)
@@ -152,7 +172,7 @@ def make_agent(
         greedy = mu
         if cfg.mixed_q:
             candidates = jnp.concatenate([mu[None], base])  # [K + 1, A]
-            q = critic.apply(state.critic_params, jnp.broadcast_to(obs, (len(candidates), obs_dim)),
+            q = q_value(state.critic_params, jnp.broadcast_to(obs, (len(candidates), obs_dim)),
                              candidates)
             greedy = candidates[jnp.argmax(q)]
         member = jax.random.randint(key_member, (), 0, len(controllers))
@@ -161,17 +181,17 @@ def make_agent(
         return action, action
 
     def critic_loss_fn(critic_params, state: AgentState, batch: Transition, base_t: jax.Array):
-        q_tm1 = critic.apply(critic_params, batch.obs, batch.action)
+        q_tm1 = q_value(critic_params, batch.obs, batch.action)
         next_actor = state.target_actor_params if cfg.target_actor else state.actor_params
         a_t = pi(next_actor, batch.next_obs, batch.next_frames)
         if uses_base:  # one target-critic pass over mu'(s') and the K base actions
             candidates = jnp.concatenate([a_t[:, None], base_t], axis=1)  # [B, K + 1, A]
             next_obs_k = jnp.broadcast_to(batch.next_obs[:, None],
                                           (*candidates.shape[:2], net_obs_dim))
-            q_t = critic.apply(state.target_critic_params, next_obs_k, candidates)
+            q_t = q_value(state.target_critic_params, next_obs_k, candidates)
             q_t_actor, q_t_base = q_t[:, 0], q_t[:, 1:]
         else:  # plain DDPG target: no critic pass over base actions
-            q_t_actor = critic.apply(state.target_critic_params, batch.next_obs, a_t)
+            q_t_actor = q_value(state.target_critic_params, batch.next_obs, a_t)
             q_t_base = jnp.zeros(base_t.shape[:2])
         target = jax.vmap(losses.bootstrap_target, in_axes=(0, 0, 0, 0, None, None))(
             batch.reward, batch.terminated, q_t_actor, q_t_base, cfg.gamma,
@@ -185,7 +205,7 @@ def make_agent(
         # one critic pass over mu(s) and the guide actions (constants: no gradient through them)
         candidates = jnp.concatenate([a[:, None], jax.lax.stop_gradient(guide)], axis=1)
         obs_k = jnp.broadcast_to(obs[:, None], (*candidates.shape[:2], net_obs_dim))
-        q = critic.apply(critic_params, obs_k, candidates)  # [B, K + 1]
+        q = q_value(critic_params, obs_k, candidates)  # [B, K + 1]
         # Only allowed rows may clone (DDPGfD: demo transitions); others never beat mu(s).
         q_a, q_g = q[:, 0], jnp.where(allowed[:, None], q[:, 1:], -jnp.inf)
         bc_on = cfg.bc_filter and algo != "residual"

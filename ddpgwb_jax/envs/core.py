@@ -21,6 +21,15 @@ from ddpgwb_jax.envs import iiwa
 
 OBS_DIM = 20
 ACT_DIM = 5
+# Typical centre and spread of each observation entry (hand position, hand roll/pitch/yaw,
+# opening, finger force, then each object's position and roll/pitch/yaw): a fixed input scaling
+# for the networks (`agent.obs_norm`), from the workspace, the opening range and the grip force.
+_POS_C, _POS_S = (0.55, 0.0, 0.2), (0.2, 0.2, 0.2)
+_OBJ_C, _OBJ_S = (0.55, 0.0, 0.05), (0.15, 0.15, 0.1)
+OBS_CENTER = np.array([*_POS_C, 0, 0, 0, 0.2, 0.0, *_OBJ_C, 0, 0, 0, *_OBJ_C, 0, 0, 0],
+                      np.float32)
+OBS_SCALE = np.array([*_POS_S, 1, 1, 1, 0.2, 5.0, *_OBJ_S, 1, 1, 1, *_OBJ_S, 1, 1, 1],
+                     np.float32)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,6 +127,7 @@ class Env:
         table = self.mj_model.geom("table")  # the table's extent comes from the scene itself
         self.table_xy = (np.array(table.pos[:2]), np.array(table.size[:2]))
         self.obs_dim, self.act_dim = OBS_DIM, ACT_DIM
+        self.obs_scale = (OBS_CENTER, OBS_SCALE)
 
     # ------------------------------------------------------------------ reset
     def sample_object_poses(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
