@@ -11,6 +11,7 @@ from ddpgwb_jax.agent.ddpgwb import make_agent
 from ddpgwb_jax.config import AgentConfig
 from ddpgwb_jax.demos import make_demos
 from ddpgwb_jax.training import make_train, seed_keys
+from ddpgwb_jax.types import Transition
 from tests.test_train import CFG, CONTROLLERS
 from tests.toy_env import ToyEnv
 
@@ -27,6 +28,25 @@ def test_residual_with_a_zero_network_is_the_base_controller(key):
         state, obs, 1.0, jax.random.split(key, 32))
     np.testing.assert_array_equal(env_action, jax.vmap(base)(obs))  # epsilon plays no part
     np.testing.assert_array_equal(stored, 0.0)  # the critic learns the residual
+
+
+def test_residual_starts_as_the_base_controller(key):
+    """A freshly initialised residual network outputs zero, yet its gradients are not zero."""
+    base = lambda obs: jnp.tanh(obs[:2] * 3.0)  # noqa: E731
+    agent = make_agent(AgentConfig(hidden=16, noise_std=0.0), 3, 2, [base], algo="residual")
+    state = agent.init(key)
+    obs = jax.random.normal(jax.random.key(1), (32, 3))
+    np.testing.assert_array_equal(jax.vmap(lambda o: agent.act(state.actor_params, o))(obs),
+                                  jax.vmap(base)(obs))
+    data = Transition(obs=obs, action=jnp.zeros((32, 2)), reward=jnp.ones(32),
+                      terminated=jnp.ones(32, bool), truncated=jnp.zeros(32, bool), next_obs=obs)
+    new, _ = agent.update(state, data)
+    moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), new.actor_params,
+                         state.actor_params)
+    assert max(jax.tree.leaves(moved)) > 0
+    plain = make_agent(AgentConfig(hidden=16), 3, 2, [base], algo="ddpgfd").init(key)
+    assert float(jnp.max(jnp.abs(jax.vmap(lambda o: agent.act(plain.actor_params, o))(obs)
+                                 - jax.vmap(base)(obs)))) > 1e-3  # other algos: random start
 
 
 def test_demos_are_whole_successful_episodes():

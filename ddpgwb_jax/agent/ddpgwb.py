@@ -12,7 +12,8 @@ The baselines (SPEC §4) share the networks and losses:
 - `ddpgfd` (Nair et al. 2018): plain DDPG exploration and target; the Q-filtered BC term pulls
   mu(s) towards the demonstrated action, on demo transitions only (`update`'s `is_demo`).
 - `residual` (Johannink et al. 2019): the env executes clip(b(s) + mu(s) + noise); the critic
-  and actor learn the residual by plain DDPG; no bootstrap or BC from the base.
+  and actor learn the residual by plain DDPG; no bootstrap or BC from the base. The residual
+  network's output layer starts at zero, so training starts from the base controller.
 """
 
 from typing import Callable, NamedTuple, Sequence
@@ -114,7 +115,9 @@ def make_agent(
         def norm(net_obs):
             return net_obs
     if image_shape is None:
-        actor = Actor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden))
+        # Residual RL starts from the base controller: a zero residual (Silver et al. 2018)
+        actor = Actor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden),
+                      zero_output=algo == "residual")
     else:
         actor = ImageActor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden))
 

@@ -11,17 +11,23 @@ import jax.numpy as jnp
 
 
 class Actor(nn.Module):
-    """mu(s): obs [..., obs_dim] -> action [..., act_dim] in (-1, 1)."""
+    """mu(s): obs [..., obs_dim] -> action [..., act_dim] in (-1, 1).
+
+    `zero_output`: the output layer starts at zero, so mu(s) = 0 everywhere at initialisation
+    (Residual RL: the first policy is the base controller itself).
+    """
 
     act_dim: int = 5
     hidden: Sequence[int] = (256, 256)
+    zero_output: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         x = obs
         for h in self.hidden:
             x = nn.relu(nn.Dense(h)(x))
-        return jnp.tanh(nn.Dense(self.act_dim)(x))
+        init = nn.initializers.zeros if self.zero_output else nn.linear.default_kernel_init
+        return jnp.tanh(nn.Dense(self.act_dim, kernel_init=init)(x))
 
 
 class Critic(nn.Module):
