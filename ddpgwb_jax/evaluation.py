@@ -39,6 +39,7 @@ def evaluate(
     max_steps: int | None = None,
     step_limit: jax.Array | int | None = None,
     render: Callable | None = None,
+    policy_key: jax.Array | None = None,
 ) -> EvalMetrics:
     """Runs `num_episodes` episodes of `policy` in `env`, all at once; pure and jit-able.
 
@@ -54,6 +55,8 @@ def evaluate(
       step_limit: episodes also end after this many steps; may be traced, so runs with
         different limits up to `max_steps` share one compile. Defaults to `max_steps`.
       render: image policies: `mjx.Data -> frames`; the policy is then `(obs, frames) -> action`.
+      policy_key: stochastic policies: the policy also takes a key (last), a fresh one per
+        episode and step, split from this.
 
     Returns:
       EvalMetrics with a leading [num_episodes] axis.
@@ -65,12 +68,12 @@ def evaluate(
     init = (state, jnp.zeros(num_episodes, bool), bad, bad, jnp.zeros(num_episodes, jnp.int32),
             jnp.zeros(num_episodes))
 
-    def body(carry, _):
+    def body(carry, step_key):
         state, done, success, misbehaved, steps, ret = carry
-        if render is None:
-            action = jax.vmap(policy)(state.obs)
-        else:
-            action = jax.vmap(policy)(state.obs, jax.vmap(render)(state.data))
+        inputs = [state.obs] if render is None else [state.obs, jax.vmap(render)(state.data)]
+        if policy_key is not None:
+            inputs.append(jax.random.split(step_key, num_episodes))
+        action = jax.vmap(policy)(*inputs)
         state = jax.vmap(env.step)(state, action)
         live = ~done
         ret = ret + jnp.where(live, state.reward, 0.0)
@@ -80,5 +83,7 @@ def evaluate(
         done = done | state.terminated | state.truncated | (steps >= step_limit)
         return (state, done, success, misbehaved, steps, ret), None
 
-    (_, _, success, misbehaved, steps, ret), _ = jax.lax.scan(body, init, None, length=horizon)
+    step_keys = None if policy_key is None else jax.random.split(policy_key, horizon)
+    (_, _, success, misbehaved, steps, ret), _ = jax.lax.scan(body, init, step_keys,
+                                                              length=horizon)
     return EvalMetrics(success=success, steps=steps, misbehaviour=misbehaved, ret=ret)

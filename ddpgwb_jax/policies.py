@@ -31,9 +31,7 @@ def load_policy(run_dir: str | Path, seed_index: int = 0) -> TrainedPolicy:
       FileNotFoundError: no config.json or policy.msgpack in run_dir.
       ValueError: seed_index outside the run's seeds, or parameters of another config.
     """
-    from ddpgwb_jax import her
-    from ddpgwb_jax.agent.ddpgwb import make_agent
-    from ddpgwb_jax.training import make_env_and_controllers, seed_keys
+    from ddpgwb_jax.training import agent_for, make_env_and_controllers, seed_keys
 
     run_dir = Path(run_dir)
     for name in ("config.json", POLICY_FILE):
@@ -45,10 +43,8 @@ def load_policy(run_dir: str | Path, seed_index: int = 0) -> TrainedPolicy:
                          f"(0..{cfg.seeds - 1})")
     env, controllers = make_env_and_controllers(cfg)
     image = cfg.obs == "image"
-    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo,
-                       her.GOAL_OFFSET.get(cfg.task) if cfg.algo == "her" else None,
-                       (2, cfg.image_size, cfg.image_size, 3) if image else None,
-                       getattr(env, "obs_scale", None))
+    agent = agent_for(cfg, env, controllers, (2, cfg.image_size, cfg.image_size, 3)
+                      if image else None)
     template = jax.eval_shape(lambda k: jax.vmap(agent.init)(k).actor_params, seed_keys(cfg))
     params, _ = checkpoint.restore(run_dir / POLICY_FILE, template)
     params = jax.tree.map(lambda x: x[seed_index], params)

@@ -18,7 +18,6 @@ _xla.configure()
 import datetime  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from ddpgwb_jax.config import TrainConfig, for_session, from_dict, resolve  # noqa: E402

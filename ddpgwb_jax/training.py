@@ -110,6 +110,15 @@ def make_env_and_controllers(cfg: TrainConfig):
     return env, [make_controller(cfg.task, v) for v in cfg.agent.controllers]
 
 
+def agent_for(cfg: TrainConfig, env, controllers: Sequence[Callable],
+              image_shape: tuple[int, ...] | None = None) -> Agent:
+    """The run's agent: its algo's networks over the env's observation (the trainer and the
+    loaders of finished runs build it here alike)."""
+    goal_offset = her.GOAL_OFFSET.get(cfg.task) if cfg.algo == "her" else None
+    return make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo, goal_offset,
+                      image_shape, getattr(env, "obs_scale", None))
+
+
 def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | None = None) -> Trainer:
     """Builds the run's pure functions.
 
@@ -137,8 +146,7 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
     else:
         image_shape = None
         buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size)
-    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo, goal_offset,
-                       image_shape, getattr(env, "obs_scale", None))
+    agent = agent_for(cfg, env, controllers, image_shape)
     sample = buffer.sample
     if cfg.algo == "her":
         sample = her.make_her_sampler(cfg.buffer_capacity, cfg.agent.batch_size, cfg.num_envs,

@@ -28,36 +28,27 @@ import jax.numpy as jnp  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
+from ddpgwb_jax.evaluation import evaluate, summarize  # noqa: E402
 
 
-def make_rollout(task: str, episode_length: int):
-    """(key, p, open_only) -> (success, steps) of one episode with perturbed steps."""
-    env = make_env(task, EnvConfig(episode_length=episode_length))
+def make_rollout(task: str, max_length: int, episodes: int):
+    """(key, p, open_only, step_limit) -> EvalMetrics of `episodes` perturbed episodes."""
+    env = make_env(task, EnvConfig(episode_length=max_length))
     policy = make_controller(task)
 
-    def episode(key, p, open_only):
-        key_reset, key = jax.random.split(key)
-        state = env.reset(key_reset)
-
-        def body(carry, k):
-            state, done, success, steps = carry
+    def rollout(key, p, open_only, step_limit):
+        def perturbed(obs, k):
             k_mix, k_action = jax.random.split(k)
-            action = policy(state.obs)
+            action = policy(obs)
             other = jnp.where(open_only, action.at[4].set(1.0),
                               jax.random.uniform(k_action, (5,), minval=-1.0, maxval=1.0))
-            action = jnp.where(jax.random.uniform(k_mix) < p, other, action)
-            nxt = env.step(state, action)
-            success = success | (nxt.success & ~done)
-            steps = steps + (~done).astype(jnp.int32)
-            done = done | nxt.terminated | nxt.truncated
-            state = jax.tree.map(lambda old, new: jnp.where(done, old, new), state, nxt)
-            return (state, done, success, steps), None
+            return jnp.where(jax.random.uniform(k_mix) < p, other, action)
 
-        init = (state, jnp.bool_(False), jnp.bool_(False), jnp.int32(0))
-        (_, _, success, steps), _ = jax.lax.scan(body, init, jax.random.split(key, episode_length))
-        return success, steps
+        key_reset, key_policy = jax.random.split(key)
+        return evaluate(perturbed, env, key_reset, episodes, step_limit=step_limit,
+                        policy_key=key_policy)
 
-    return jax.jit(jax.vmap(episode, in_axes=(0, None, None)))
+    return jax.jit(rollout)  # p, open_only and the step limit are traced: one compile
 
 
 def main() -> int:
@@ -69,21 +60,20 @@ def main() -> int:
     p.add_argument("--out", default="")
     args = p.parse_args()
     probs = [float(x) for x in args.probs.split(",")]
-    keys = jax.random.split(jax.random.key(0), args.episodes)
+    lengths = [int(x) for x in args.lengths.split(",")]
+    rollout = make_rollout(args.task, max(lengths), args.episodes)
     rows = []
     print("| perturbation | p | step limit | success | mean steps (successes) |")
     print("|---|---|---|---|---|")
-    for length in (int(x) for x in args.lengths.split(",")):
-        rollout = make_rollout(args.task, length)
+    for length in lengths:
         for open_only in (False, True):
             for prob in probs:
-                success, steps = jax.device_get(rollout(keys, prob, open_only))
+                res = summarize(rollout(jax.random.key(0), prob, open_only, length))
                 kind = "gripper opened" if open_only else "uniform random action"
-                mean_steps = float(steps[success].mean()) if success.any() else 0.0
                 rows.append({"perturbation": kind, "p": prob, "episode_length": length,
-                             "success_rate": float(success.mean()), "mean_steps": mean_steps})
-                print(f"| {kind} | {prob} | {length} | {100 * success.mean():.1f}% | "
-                      f"{mean_steps:.1f} |", flush=True)
+                             "success_rate": res["success_rate"], "mean_steps": res["mean_steps"]})
+                print(f"| {kind} | {prob} | {length} | {100 * res['success_rate']:.1f}% | "
+                      f"{res['mean_steps']:.1f} |", flush=True)
     dev = jax.devices()[0]
     doc = {"card": getattr(dev, "device_kind", dev.platform), "date": datetime.date.today().isoformat(),
            "command": "python experiments/base_robustness.py " + " ".join(sys.argv[1:]),

@@ -106,8 +106,8 @@ def make_agent(
         if obs_scale is None or image_shape is not None:
             raise ValueError("agent.obs_norm needs a state-observation env with an obs_scale")
         centre, spread = (jnp.asarray(x, jnp.float32) for x in obs_scale)
-        if algo == "her":  # the goal is a position of object 0 (entries 8:11)
-            centre, spread = (jnp.concatenate([x, x[8:11]]) for x in (centre, spread))
+        if algo == "her":  # the goal is scaled like object 0's position
+            centre, spread = (jnp.concatenate([x, x[her.ACHIEVED]]) for x in (centre, spread))
 
         def norm(net_obs):
             return (net_obs - centre) / spread
