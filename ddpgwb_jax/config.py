@@ -36,6 +36,7 @@ class AgentConfig:
     bc_filter: bool = True  # Q-filtered behaviour cloning in the actor loss (Eq. 4 / 8)
     target_actor: bool = True  # use the target actor in the critic target (else the online one)
     obs_norm: bool = False  # scale the networks' inputs by the env's fixed centre and spread
+    rel_features: bool = False  # also feed both networks the env's hand-object-target offsets
 
 
 @dataclasses.dataclass(frozen=True)

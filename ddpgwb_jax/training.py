@@ -116,7 +116,8 @@ def agent_for(cfg: TrainConfig, env, controllers: Sequence[Callable],
     loaders of finished runs build it here alike)."""
     goal_offset = her.GOAL_OFFSET.get(cfg.task) if cfg.algo == "her" else None
     return make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo, goal_offset,
-                      image_shape, getattr(env, "obs_scale", None))
+                      image_shape, getattr(env, "obs_scale", None),
+                      getattr(env, "obs_features", None))
 
 
 def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | None = None) -> Trainer:

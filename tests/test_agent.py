@@ -125,3 +125,22 @@ def test_obs_norm_feeds_both_networks_the_scaled_observation(key):
         np.testing.assert_allclose(m_scaled[k], m_plain[k], rtol=1e-5, atol=1e-7)
     with pytest.raises(ValueError, match="obs_norm"):
         make_agent(AgentConfig(obs_norm=True), OBS, ACT, BASES)
+
+
+def test_rel_features_feed_both_networks_the_observation_and_its_features(key):
+    feats = lambda o: jnp.stack([o[..., 1] - o[..., 0], 2.0 * o[..., 2]], -1)  # noqa: E731
+    extended = make_agent(AgentConfig(hidden=16, rel_features=True), OBS, ACT, BASES,
+                          obs_features=feats)
+    wide = make_agent(AgentConfig(hidden=16), OBS + 2, ACT, BASES)
+    state = extended.init(key)
+    assert state.actor_params["params"]["Dense_0"]["kernel"].shape[0] == OBS + 2
+    data = batch(jax.random.key(6))
+    cat = lambda o: jnp.concatenate([o, feats(o)], -1)  # noqa: E731
+    np.testing.assert_allclose(extended.act(state.actor_params, data.obs[0]),
+                               wide.act(state.actor_params, cat(data.obs[0])), rtol=1e-6)
+    _, m_ext = extended.update(state, data)
+    _, m_wide = wide.update(state, data._replace(obs=cat(data.obs), next_obs=cat(data.next_obs)))
+    for k in ("critic_loss", "target", "actor_loss", "bc_mask"):
+        np.testing.assert_allclose(m_ext[k], m_wide[k], rtol=1e-5, atol=1e-7)
+    with pytest.raises(ValueError, match="rel_features"):
+        make_agent(AgentConfig(rel_features=True), OBS, ACT, BASES)

@@ -210,3 +210,17 @@ def test_object_pushed_off_the_table_is_flagged():
         qpos = state.data.qpos.at[a : a + 3].set(jnp.array(xyz))
         data = jax.jit(mjx.kinematics)(env.mjx_model, state.data.replace(qpos=qpos))
         assert bool(env._finish(data, state.target, state.t).off_table) is expected
+
+
+def test_relative_features_are_the_offsets_the_controllers_steer_by():
+    from ddpgwb_jax.envs.core import REL_SCALE, relative_features
+
+    obs = np.zeros(OBS_DIM, np.float32)
+    obs[0:3], obs[5] = (0.5, 0.1, 0.3), 0.2  # hand position and yaw
+    obs[8:11], obs[13] = (0.55, 0.0, 0.025), -0.3  # object 0
+    obs[14:17], obs[19] = (0.45, 0.05, 0.025), 0.4  # object 1
+    f = np.asarray(relative_features(jnp.asarray(obs)))
+    expected = [0.05 / REL_SCALE, -0.1 / REL_SCALE, -0.275 / REL_SCALE,
+                -0.1 / REL_SCALE, 0.05 / REL_SCALE, 0.0, -0.5, 0.7]
+    np.testing.assert_allclose(f, expected, rtol=1e-5, atol=1e-6)
+    assert relative_features(jnp.zeros((4, 3, OBS_DIM))).shape == (4, 3, 8)

@@ -61,6 +61,7 @@ def make_agent(
     goal_offset=None,
     image_shape: tuple[int, ...] | None = None,
     obs_scale: tuple | None = None,
+    obs_features: Callable[[jax.Array], jax.Array] | None = None,
 ) -> Agent:
     """Builds the DDPGwB agent.
 
@@ -82,6 +83,9 @@ def make_agent(
       obs_scale: (centre, spread) of the observation entries [obs_dim] each; with
         `cfg.obs_norm` both networks see (obs - centre) / spread (HER's goal is scaled like
         the position of object 0).
+      obs_features: with `cfg.rel_features`, a pure function [..., obs_dim] -> [..., F] whose
+        output both networks see after the (scaled) observation (the env's hand-to-object and
+        object-to-target offsets).
 
     Returns:
       Agent(init, explore, act, update).
@@ -114,6 +118,14 @@ def make_agent(
     else:
         def norm(net_obs):
             return net_obs
+    if cfg.rel_features:
+        if obs_features is None or image_shape is not None:
+            raise ValueError("agent.rel_features needs a state-observation env with obs_features")
+
+        def net_input(net_obs):
+            return jnp.concatenate([norm(net_obs), obs_features(net_obs[..., :obs_dim])], -1)
+    else:
+        net_input = norm
     if image_shape is None:
         # Residual RL starts from the base controller: a zero residual (Silver et al. 2018)
         actor = Actor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden),
@@ -124,12 +136,12 @@ def make_agent(
     def pi(actor_params, net_obs: jax.Array, frames: jax.Array | None) -> jax.Array:
         """mu from the network's input: the state (with HER's goal), or frames + proprio."""
         if image_shape is None:
-            return actor.apply(actor_params, norm(net_obs))
+            return actor.apply(actor_params, net_input(net_obs))
         return actor.apply(actor_params, frames, net_obs)
     critic = Critic(hidden=(cfg.hidden, cfg.hidden))
 
     def q_value(critic_params, net_obs: jax.Array, action: jax.Array) -> jax.Array:
-        return critic.apply(critic_params, norm(net_obs), action)
+        return critic.apply(critic_params, net_input(net_obs), action)
 
     actor_opt, critic_opt = optax.adam(cfg.actor_lr), optax.adam(cfg.critic_lr)
 
@@ -143,10 +155,10 @@ def make_agent(
         key_actor, key_critic = jax.random.split(key)
         obs, act = jnp.zeros((net_obs_dim,)), jnp.zeros((act_dim,))
         if image_shape is None:
-            actor_params = actor.init(key_actor, obs)
+            actor_params = actor.init(key_actor, net_input(obs))
         else:
             actor_params = actor.init(key_actor, jnp.zeros(image_shape, jnp.uint8), obs)
-        critic_params = critic.init(key_critic, obs, act)
+        critic_params = critic.init(key_critic, net_input(obs), act)
         return AgentState(actor_params, critic_params, actor_params, critic_params,
                           actor_opt.init(actor_params), critic_opt.init(critic_params),
                           jnp.int32(0))

@@ -30,6 +30,18 @@ OBS_CENTER = np.array([*_POS_C, 0, 0, 0, 0.2, 0.0, *_OBJ_C, 0, 0, 0, *_OBJ_C, 0,
                       np.float32)
 OBS_SCALE = np.array([*_POS_S, 1, 1, 1, 0.2, 5.0, *_OBJ_S, 1, 1, 1, *_OBJ_S, 1, 1, 1],
                      np.float32)
+# Offsets the base controllers steer by, as extra network inputs (`agent.rel_features`): object 0
+# minus the hand and object 1 minus object 0 (positions, in units of REL_SCALE metres), then the
+# same two yaw differences (rad).
+REL_SCALE = 0.05
+
+
+def relative_features(obs: jax.Array) -> jax.Array:
+    """[..., 20] state observation -> [..., 8] hand-to-object and object-to-target offsets."""
+    ee, obj0, obj1 = obs[..., 0:3], obs[..., 8:11], obs[..., 14:17]
+    yaw_ee, yaw0, yaw1 = obs[..., 5:6], obs[..., 13:14], obs[..., 19:20]
+    return jnp.concatenate([(obj0 - ee) / REL_SCALE, (obj1 - obj0) / REL_SCALE,
+                            yaw0 - yaw_ee, yaw1 - yaw0], axis=-1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,6 +140,7 @@ class Env:
         self.table_xy = (np.array(table.pos[:2]), np.array(table.size[:2]))
         self.obs_dim, self.act_dim = OBS_DIM, ACT_DIM
         self.obs_scale = (OBS_CENTER, OBS_SCALE)
+        self.obs_features = relative_features
 
     # ------------------------------------------------------------------ reset
     def sample_object_poses(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
