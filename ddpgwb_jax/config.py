@@ -17,7 +17,7 @@ PRESETS = ("fast", "paper", "quick")
 
 @dataclasses.dataclass(frozen=True)
 class AgentConfig:
-    """Learner settings; defaults are the paper's (SPEC §3)."""
+    """Learner settings; defaults are the paper's (SPEC §3) except the network inputs."""
 
     actor_lr: float = 1e-3  # Adam learning rate of the actor
     critic_lr: float = 1e-3  # Adam learning rate of the critic
@@ -35,8 +35,9 @@ class AgentConfig:
     base_bootstrap: bool = True  # max over base actions in the critic target (Eq. 3 / 7)
     bc_filter: bool = True  # Q-filtered behaviour cloning in the actor loss (Eq. 4 / 8)
     target_actor: bool = True  # use the target actor in the critic target (else the online one)
-    obs_norm: bool = False  # scale the networks' inputs by the env's fixed centre and spread
-    rel_features: bool = False  # also feed both networks the env's hand-object-target offsets
+    # Network inputs (not in the paper, which feeds the raw 20-D state; false/false gives that):
+    obs_norm: bool = True  # scale the state inputs by the env's fixed centre and spread
+    rel_features: bool = True  # also feed the env's hand-to-object, object-to-target offsets
 
 
 @dataclasses.dataclass(frozen=True)

@@ -110,7 +110,7 @@ def test_obs_norm_feeds_both_networks_the_scaled_observation(key):
     centre, spread = jnp.array([1.0, -2.0, 0.5]), jnp.array([2.0, 0.5, 4.0])
     scaled = make_agent(AgentConfig(hidden=16, obs_norm=True), OBS, ACT, BASES,
                         obs_scale=(centre, spread))
-    plain = make_agent(AgentConfig(hidden=16), OBS, ACT, BASES)
+    plain = make_agent(AgentConfig(hidden=16, obs_norm=False), OBS, ACT, BASES)
     state = scaled.init(key)
     data = batch(jax.random.key(5))
     z = lambda o: (o - centre) / spread  # noqa: E731
@@ -123,15 +123,17 @@ def test_obs_norm_feeds_both_networks_the_scaled_observation(key):
     _, m_plain = plain.update(state, data._replace(obs=z(data.obs), next_obs=z(data.next_obs)))
     for k in ("critic_loss", "target", "actor_loss", "bc_mask"):
         np.testing.assert_allclose(m_scaled[k], m_plain[k], rtol=1e-5, atol=1e-7)
-    with pytest.raises(ValueError, match="obs_norm"):
-        make_agent(AgentConfig(obs_norm=True), OBS, ACT, BASES)
+    # an env without a scale leaves the inputs as they are
+    unscaled = make_agent(AgentConfig(hidden=16, obs_norm=True), OBS, ACT, BASES)
+    np.testing.assert_array_equal(unscaled.act(state.actor_params, data.obs[0]),
+                                  plain.act(state.actor_params, data.obs[0]))
 
 
 def test_rel_features_feed_both_networks_the_observation_and_its_features(key):
     feats = lambda o: jnp.stack([o[..., 1] - o[..., 0], 2.0 * o[..., 2]], -1)  # noqa: E731
     extended = make_agent(AgentConfig(hidden=16, rel_features=True), OBS, ACT, BASES,
                           obs_features=feats)
-    wide = make_agent(AgentConfig(hidden=16), OBS + 2, ACT, BASES)
+    wide = make_agent(AgentConfig(hidden=16, rel_features=False), OBS + 2, ACT, BASES)
     state = extended.init(key)
     assert state.actor_params["params"]["Dense_0"]["kernel"].shape[0] == OBS + 2
     data = batch(jax.random.key(6))
@@ -142,5 +144,6 @@ def test_rel_features_feed_both_networks_the_observation_and_its_features(key):
     _, m_wide = wide.update(state, data._replace(obs=cat(data.obs), next_obs=cat(data.next_obs)))
     for k in ("critic_loss", "target", "actor_loss", "bc_mask"):
         np.testing.assert_allclose(m_ext[k], m_wide[k], rtol=1e-5, atol=1e-7)
-    with pytest.raises(ValueError, match="rel_features"):
-        make_agent(AgentConfig(rel_features=True), OBS, ACT, BASES)
+    # an env without features leaves them out
+    assert make_agent(AgentConfig(hidden=16, rel_features=True), OBS, ACT, BASES).init(
+        key).actor_params["params"]["Dense_0"]["kernel"].shape[0] == OBS

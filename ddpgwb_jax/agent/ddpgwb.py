@@ -81,11 +81,12 @@ def make_agent(
         keep the state. `act`, `explore` then take the frames and batches carry `frames` and
         `next_frames`.
       obs_scale: (centre, spread) of the observation entries [obs_dim] each; with
-        `cfg.obs_norm` both networks see (obs - centre) / spread (HER's goal is scaled like
-        the position of object 0).
+        `cfg.obs_norm` the state networks see (obs - centre) / spread (HER's goal is scaled
+        like the position of object 0). None: unscaled.
       obs_features: with `cfg.rel_features`, a pure function [..., obs_dim] -> [..., F] whose
-        output both networks see after the (scaled) observation (the env's hand-to-object and
-        object-to-target offsets).
+        output the state networks see after the (scaled) observation (the env's
+        hand-to-object and object-to-target offsets). None: no features.
+        The state networks are the critic and, unless `image_shape` is given, the actor.
 
     Returns:
       Agent(init, explore, act, update).
@@ -106,9 +107,9 @@ def make_agent(
     if image_shape is not None and algo != "ddpgwb":
         raise ValueError(f"image observations are supported for ddpgwb, not {algo}")
     uses_base = algo == "ddpgwb"  # base actions in exploration, target and BC
-    if cfg.obs_norm:
-        if obs_scale is None or image_shape is not None:
-            raise ValueError("agent.obs_norm needs a state-observation env with an obs_scale")
+    # What the state networks see: the observation (scaled), then the env's offset features.
+    # An env without an obs_scale / obs_features leaves that part out.
+    if cfg.obs_norm and obs_scale is not None:
         centre, spread = (jnp.asarray(x, jnp.float32) for x in obs_scale)
         if algo == "her":  # the goal is scaled like object 0's position
             centre, spread = (jnp.concatenate([x, x[her.ACHIEVED]]) for x in (centre, spread))
@@ -118,10 +119,7 @@ def make_agent(
     else:
         def norm(net_obs):
             return net_obs
-    if cfg.rel_features:
-        if obs_features is None or image_shape is not None:
-            raise ValueError("agent.rel_features needs a state-observation env with obs_features")
-
+    if cfg.rel_features and obs_features is not None:
         def net_input(net_obs):
             return jnp.concatenate([norm(net_obs), obs_features(net_obs[..., :obs_dim])], -1)
     else:
