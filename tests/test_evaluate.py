@@ -61,13 +61,12 @@ def test_trained_policy_round_trip(tmp_path, key):
     import json
 
     from ddpgwb_jax import checkpoint, config, evaluate as cli
-    from ddpgwb_jax.agent.ddpgwb import make_agent
     from ddpgwb_jax.policies import load_policy
-    from ddpgwb_jax.training import make_env_and_controllers, seed_keys
+    from ddpgwb_jax.training import agent_for, make_env_and_controllers, seed_keys
 
     cfg = config.resolve(["agent.hidden=8", "seeds=2"])
     env, controllers = make_env_and_controllers(cfg)
-    agent = make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers)
+    agent = agent_for(cfg, env, controllers)
     params = jax.vmap(agent.init)(seed_keys(cfg)).actor_params
     run = tmp_path / "myrun"
     run.mkdir()
