@@ -9,6 +9,17 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
+# XLA:CPU (jax 0.10) stalls, idle, on MJX batches of about 100 envs and more; on the CPU the
+# episodes run in sequential chunks of at most this many.
+CPU_MAX_BATCH = 64
+
+
+def _chunk_size(num_episodes: int, max_batch: int | None) -> int:
+    """The largest divisor of num_episodes that is at most max_batch (CPU default above)."""
+    if max_batch is None:
+        max_batch = CPU_MAX_BATCH if jax.default_backend() == "cpu" else num_episodes
+    return max(d for d in range(1, min(max_batch, num_episodes) + 1) if num_episodes % d == 0)
+
 
 class EvalMetrics(NamedTuple):
     """Per-episode outcomes of an evaluation (leading axis: episodes)."""
@@ -40,6 +51,7 @@ def evaluate(
     step_limit: jax.Array | int | None = None,
     render: Callable | None = None,
     policy_key: jax.Array | None = None,
+    max_batch: int | None = None,
 ) -> EvalMetrics:
     """Runs `num_episodes` episodes of `policy` in `env`, all at once; pure and jit-able.
 
@@ -57,33 +69,48 @@ def evaluate(
       render: image policies: `mjx.Data -> frames`; the policy is then `(obs, frames) -> action`.
       policy_key: stochastic policies: the policy also takes a key (last), a fresh one per
         episode and step, split from this.
+      max_batch: most episodes stepped at once; more run as sequential chunks with the same
+        per-episode keys (so the same outcomes). Defaults to all at once, or CPU_MAX_BATCH on
+        the CPU.
 
     Returns:
       EvalMetrics with a leading [num_episodes] axis.
     """
     horizon = max_steps or env.config.episode_length
     step_limit = horizon if step_limit is None else step_limit
-    state = jax.vmap(env.reset)(jax.random.split(key, num_episodes))
-    bad = jnp.zeros(num_episodes, bool)
-    init = (state, jnp.zeros(num_episodes, bool), bad, bad, jnp.zeros(num_episodes, jnp.int32),
-            jnp.zeros(num_episodes))
-
-    def body(carry, step_key):
-        state, done, success, misbehaved, steps, ret = carry
-        inputs = [state.obs] if render is None else [state.obs, jax.vmap(render)(state.data)]
-        if policy_key is not None:
-            inputs.append(jax.random.split(step_key, num_episodes))
-        action = jax.vmap(policy)(*inputs)
-        state = jax.vmap(env.step)(state, action)
-        live = ~done
-        ret = ret + jnp.where(live, state.reward, 0.0)
-        steps = steps + live.astype(jnp.int32)
-        misbehaved = misbehaved | (live & (state.failure | state.off_table))
-        success = success | (live & state.success)
-        done = done | state.terminated | state.truncated | (steps >= step_limit)
-        return (state, done, success, misbehaved, steps, ret), None
-
+    chunk = _chunk_size(num_episodes, max_batch)
+    reset_keys = jax.random.split(key, num_episodes)
     step_keys = None if policy_key is None else jax.random.split(policy_key, horizon)
-    (_, _, success, misbehaved, steps, ret), _ = jax.lax.scan(body, init, step_keys,
-                                                              length=horizon)
-    return EvalMetrics(success=success, steps=steps, misbehaviour=misbehaved, ret=ret)
+
+    def run(reset_keys, episode_ids):
+        n = reset_keys.shape[0]
+        state = jax.vmap(env.reset)(reset_keys)
+        bad = jnp.zeros(n, bool)
+        init = (state, bad, bad, bad, jnp.zeros(n, jnp.int32), jnp.zeros(n))
+
+        def body(carry, step_key):
+            state, done, success, misbehaved, steps, ret = carry
+            inputs = [state.obs] if render is None else [state.obs, jax.vmap(render)(state.data)]
+            if policy_key is not None:  # episode i's key at this step, whatever its chunk
+                inputs.append(jax.random.split(step_key, num_episodes)[episode_ids])
+            action = jax.vmap(policy)(*inputs)
+            state = jax.vmap(env.step)(state, action)
+            live = ~done
+            ret = ret + jnp.where(live, state.reward, 0.0)
+            steps = steps + live.astype(jnp.int32)
+            misbehaved = misbehaved | (live & (state.failure | state.off_table))
+            success = success | (live & state.success)
+            done = done | state.terminated | state.truncated | (steps >= step_limit)
+            return (state, done, success, misbehaved, steps, ret), None
+
+        (_, _, success, misbehaved, steps, ret), _ = jax.lax.scan(body, init, step_keys,
+                                                                  length=horizon)
+        return EvalMetrics(success=success, steps=steps, misbehaviour=misbehaved, ret=ret)
+
+    ids = jnp.arange(num_episodes)
+    if chunk == num_episodes:
+        return run(reset_keys, ids)
+    n_chunks = num_episodes // chunk
+    out = jax.lax.map(lambda a: run(*a), (reset_keys.reshape(n_chunks, chunk, *reset_keys.shape[1:]),
+                                          ids.reshape(n_chunks, chunk)))
+    return jax.tree.map(lambda x: x.reshape(num_episodes, *x.shape[2:]), out)

@@ -42,6 +42,20 @@ def test_truncation_and_traced_step_limit(key):
     assert summarize(fn(key, 3))["mean_steps"] == 0.0  # no successes: defined as 0
 
 
+def test_chunked_episodes_have_the_outcomes_of_one_batch(key):
+    env = ToyEnv()
+
+    def noisy(obs, k):  # stochastic: every episode and step needs its own key
+        return jnp.where(obs > 0, 1.0, -1.0) * jnp.sign(jax.random.uniform(k, (1,)) - 0.3)
+
+    run = jax.jit(lambda k, b: evaluate(noisy, env, k, 24, policy_key=jax.random.key(7),
+                                        max_batch=b), static_argnums=1)
+    whole, chunked = run(key, 24), run(key, 5)  # 5 -> four chunks of 6
+    for a, b in zip(whole, chunked):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert 0 < int(jnp.sum(whole.success)) < 24  # the noise changes outcomes
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
