@@ -27,12 +27,11 @@ _xla.configure()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from ddpgwb_jax.agent.ddpgwb import make_agent  # noqa: E402
 from ddpgwb_jax.buffer import make_buffer  # noqa: E402
 from ddpgwb_jax.config import AgentConfig, resolve  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
-from ddpgwb_jax.training import make_train, seed_keys  # noqa: E402
+from ddpgwb_jax.training import agent_for, make_train, seed_keys  # noqa: E402
 from ddpgwb_jax.types import Transition  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,9 +57,8 @@ def timed(fn, *args, repeats: int = 2):
 
 def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000) -> dict:
     cfg = AgentConfig()
-    env = make_env("stacking")  # its input scaling and offset features, as a training run uses
-    agent = make_agent(cfg, 20, 5, [make_controller("stacking")], obs_scale=env.obs_scale,
-                       obs_features=env.obs_features)
+    env = make_env("stacking")  # the agent of a default stacking run (its inputs included)
+    agent = agent_for(resolve([]), env, [make_controller("stacking")])
     buffer = make_buffer(capacity, cfg.batch_size)
 
     def setup(key):

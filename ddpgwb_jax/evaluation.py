@@ -80,19 +80,22 @@ def evaluate(
     step_limit = horizon if step_limit is None else step_limit
     chunk = _chunk_size(num_episodes, max_batch)
     reset_keys = jax.random.split(key, num_episodes)
-    step_keys = None if policy_key is None else jax.random.split(policy_key, horizon)
+    # [horizon, episodes]: episode i's key at each step, whatever chunk it runs in
+    step_keys = (None if policy_key is None else
+                 jax.vmap(lambda k: jax.random.split(k, num_episodes))(
+                     jax.random.split(policy_key, horizon)))
 
-    def run(reset_keys, episode_ids):
+    def run(reset_keys, step_keys):
         n = reset_keys.shape[0]
         state = jax.vmap(env.reset)(reset_keys)
         bad = jnp.zeros(n, bool)
         init = (state, bad, bad, bad, jnp.zeros(n, jnp.int32), jnp.zeros(n))
 
-        def body(carry, step_key):
+        def body(carry, keys):
             state, done, success, misbehaved, steps, ret = carry
             inputs = [state.obs] if render is None else [state.obs, jax.vmap(render)(state.data)]
-            if policy_key is not None:  # episode i's key at this step, whatever its chunk
-                inputs.append(jax.random.split(step_key, num_episodes)[episode_ids])
+            if keys is not None:
+                inputs.append(keys)
             action = jax.vmap(policy)(*inputs)
             state = jax.vmap(env.step)(state, action)
             live = ~done
@@ -107,10 +110,11 @@ def evaluate(
                                                                   length=horizon)
         return EvalMetrics(success=success, steps=steps, misbehaviour=misbehaved, ret=ret)
 
-    ids = jnp.arange(num_episodes)
     if chunk == num_episodes:
-        return run(reset_keys, ids)
+        return run(reset_keys, step_keys)
     n_chunks = num_episodes // chunk
-    out = jax.lax.map(lambda a: run(*a), (reset_keys.reshape(n_chunks, chunk, *reset_keys.shape[1:]),
-                                          ids.reshape(n_chunks, chunk)))
+    chunks = (reset_keys.reshape(n_chunks, chunk, *reset_keys.shape[1:]),
+              None if step_keys is None else
+              jnp.moveaxis(step_keys.reshape(horizon, n_chunks, chunk, *step_keys.shape[2:]), 1, 0))
+    out = jax.lax.map(lambda a: run(*a), chunks)
     return jax.tree.map(lambda x: x.reshape(num_episodes, *x.shape[2:]), out)

@@ -123,13 +123,17 @@ def main() -> int:
     init = actor.init(jax.random.key(0), jnp.zeros(env.obs_dim + N_FEATURES))
     obs, live = collect(init, 0, 0.0, jax.random.key(1))
     first = np.asarray(obs)[np.asarray(live)]
+    # one fixed-size state array (count traced), so `fit` compiles once for every round
+    capacity = (args.rounds + 1) * n * env.config.episode_length
     rows = []
     for which, name in enumerate(inputs):
         data, params = first, init
         opt_state = optimiser.init(params)
         for r in range(args.rounds + 1):
-            params, opt_state, loss = fit(params, opt_state, which, jnp.asarray(data), len(data),
-                                          jax.random.key(10 + r))
+            padded = np.zeros((capacity, data.shape[1]), data.dtype)
+            padded[: len(data)] = data
+            params, opt_state, loss = fit(params, opt_state, which, jnp.asarray(padded),
+                                          len(data), jax.random.key(10 + r))
             success = float(test(params, which, jax.random.key(99)))
             rows.append({"input": name, "round": r, "states": int(len(data)),
                          "bc_loss": round(float(loss), 5), "test_success": success})
