@@ -12,6 +12,7 @@ from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES
 
 ALGOS = ("ddpgwb", "ddpgfd", "residual", "her")
 OBS_KINDS = ("state", "image")
+OVERLAP = ("auto", "on", "off")
 PRESETS = ("fast", "paper", "quick")
 
 
@@ -58,6 +59,9 @@ class TrainConfig:
     eval_every: int = 3000  # env steps per seed between evaluations (30 episodes of 100 steps)
     eval_episodes: int = 100  # noise-free test episodes per evaluation
     test_episodes: int = 1000  # episodes of the final test of the best parameters
+    # Step the evaluation episodes of a period's actor in one batch with the next period's
+    # training envs (same outcomes, fewer sequential steps); auto: on GPU/TPU, off on the CPU.
+    eval_overlap: str = "auto"  # auto, on or off (obs=image always evaluates on its own)
     checkpoint_every: int = 10  # evaluations between checkpoints (and always at the end)
     stop_after: int = 0  # stop (checkpointed) after this many evaluations; 0: run to the end
     run_dir: str = ""  # where results go; default runs/<task>-<algo>-<time>
@@ -135,6 +139,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"demo_fraction must lie in (0, 1), got {cfg.demo_fraction}")
     if cfg.obs not in OBS_KINDS:
         raise ValueError(f"unknown obs {cfg.obs!r}; valid obs: {', '.join(OBS_KINDS)}")
+    if cfg.eval_overlap not in OVERLAP:
+        raise ValueError(f"unknown eval_overlap {cfg.eval_overlap!r}; valid: {', '.join(OVERLAP)}")
     if cfg.obs == "image" and cfg.algo != "ddpgwb":
         raise ValueError(f"obs=image runs with algo=ddpgwb only, not {cfg.algo}")
     if cfg.image_size < 8 or cfg.render_slots < 1:

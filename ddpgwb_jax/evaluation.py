@@ -42,6 +42,48 @@ def summarize(m: EvalMetrics) -> dict[str, float]:
     }
 
 
+class Tally(NamedTuple):
+    """Running outcomes of a batch of episodes, one step at a time (leading axis: episodes)."""
+
+    done: jax.Array  # [E] bool: the episode has ended
+    success: jax.Array  # [E] bool
+    misbehaved: jax.Array  # [E] bool
+    steps: jax.Array  # [E] int32
+    ret: jax.Array  # [E] float
+
+
+def start_tally(num_episodes: int) -> Tally:
+    no = jnp.zeros(num_episodes, bool)
+    return Tally(no, no, no, jnp.zeros(num_episodes, jnp.int32), jnp.zeros(num_episodes))
+
+
+def advance(tally: Tally, state, step_limit) -> Tally:
+    """Adds one env step (`state`: the states just reached) to the episodes still running.
+
+    An episode's outcome is taken at its first `terminated | truncated` (or `step_limit` steps);
+    later steps of a finished episode change nothing.
+    """
+    live = ~tally.done
+    steps = tally.steps + live.astype(jnp.int32)
+    return Tally(
+        done=tally.done | state.terminated | state.truncated | (steps >= step_limit),
+        success=tally.success | (live & state.success),
+        misbehaved=tally.misbehaved | (live & (state.failure | state.off_table)),
+        steps=steps,
+        ret=tally.ret + jnp.where(live, state.reward, 0.0))
+
+
+def metrics_of(tally: Tally) -> EvalMetrics:
+    return EvalMetrics(success=tally.success, steps=tally.steps, misbehaviour=tally.misbehaved,
+                       ret=tally.ret)
+
+
+def sums(m: EvalMetrics) -> jax.Array:
+    """[3] float32: successes, steps summed over the successful episodes, misbehaviours."""
+    steps = jnp.sum(jnp.where(m.success, m.steps, 0))
+    return jnp.stack([jnp.sum(m.success), steps, jnp.sum(m.misbehaviour)]).astype(jnp.float32)
+
+
 def evaluate(
     policy: Callable[[jax.Array], jax.Array],
     env,
@@ -86,29 +128,19 @@ def evaluate(
                      jax.random.split(policy_key, horizon)))
 
     def run(reset_keys, step_keys):
-        n = reset_keys.shape[0]
         state = jax.vmap(env.reset)(reset_keys)
-        bad = jnp.zeros(n, bool)
-        init = (state, bad, bad, bad, jnp.zeros(n, jnp.int32), jnp.zeros(n))
 
         def body(carry, keys):
-            state, done, success, misbehaved, steps, ret = carry
+            state, tally = carry
             inputs = [state.obs] if render is None else [state.obs, jax.vmap(render)(state.data)]
             if keys is not None:
                 inputs.append(keys)
-            action = jax.vmap(policy)(*inputs)
-            state = jax.vmap(env.step)(state, action)
-            live = ~done
-            ret = ret + jnp.where(live, state.reward, 0.0)
-            steps = steps + live.astype(jnp.int32)
-            misbehaved = misbehaved | (live & (state.failure | state.off_table))
-            success = success | (live & state.success)
-            done = done | state.terminated | state.truncated | (steps >= step_limit)
-            return (state, done, success, misbehaved, steps, ret), None
+            state = jax.vmap(env.step)(state, jax.vmap(policy)(*inputs))
+            return (state, advance(tally, state, step_limit)), None
 
-        (_, _, success, misbehaved, steps, ret), _ = jax.lax.scan(body, init, step_keys,
-                                                                  length=horizon)
-        return EvalMetrics(success=success, steps=steps, misbehaviour=misbehaved, ret=ret)
+        (_, tally), _ = jax.lax.scan(body, (state, start_tally(reset_keys.shape[0])), step_keys,
+                                     length=horizon)
+        return metrics_of(tally)
 
     if chunk == num_episodes:
         return run(reset_keys, step_keys)

@@ -90,7 +90,9 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     trainer = make_train(cfg, env, controllers)
     shard = seed_sharding(cfg)  # every array below has the seed axis first
     init_fn = jax.jit(jax.vmap(trainer.init), out_shardings=shard)
-    learn_fn = jax.jit(jax.vmap(trainer.learn), donate_argnums=0, out_shardings=shard)
+    overlap = trainer.overlap  # a period's evaluation runs during the next period
+    learn_fn = jax.jit(jax.vmap(trainer.learn_overlapped if overlap else trainer.learn),
+                       donate_argnums=0, out_shardings=shard)
     score_fn = jax.jit(jax.vmap(trainer.score), out_shardings=shard)
     record_fn = jax.jit(jax.vmap(trainer.record), donate_argnums=0, out_shardings=shard)
     keys = distributed.to_devices(seed_keys(cfg), shard)
@@ -124,25 +126,49 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
 
     stop = min(cfg.num_evals, cfg.stop_after) if cfg.stop_after else cfg.num_evals
     bar = _progress(cfg, evals_done) if main else None
-    since_ckpt = 0
-    t_loop = time.perf_counter()
-    while evals_done < stop:
-        state, learn_metrics = learn_c(state)
-        sums = score_c(state.agent.actor_params, eval_key_fn(state))
-        state, rec = record_fn(state, learn_metrics, sums)
-        rows = _rows(cfg, rec, evals_done + 1, elapsed + time.perf_counter() - start_wall)
-        evals_done += 1
-        since_ckpt += 1
+    if overlap:
+        pending_key_fn = jax.jit(jax.vmap(trainer.pending_key), out_shardings=shard)
+        record_pending_fn = jax.jit(jax.vmap(trainer.record_pending), donate_argnums=0,
+                                    out_shardings=shard)
+
+    def write_rows(rec: PeriodRecord, evals: int) -> None:
+        rows = _rows(cfg, rec, evals, elapsed + time.perf_counter() - start_wall)
         if main:
             with metrics_path.open("a") as f:
                 f.write("".join(json.dumps(r) + "\n" for r in rows))
         if bar is not None:
-            bar.update(cfg.steps_per_eval)
             bar.set_postfix_str(
                 f"eval {np.mean([r['eval_success'] for r in rows]):.0%} "
                 f"train {np.mean([r['train_success'] for r in rows]):.0%} "
                 f"eps {rows[0]['epsilon']:.2f}", refresh=False)
+
+    # With overlap the row of period k is written after period k + 1 (its evaluation ran then);
+    # before a checkpoint the evaluation under way finishes on its own, so a checkpoint never
+    # holds one and `evals_done` periods always have their rows.
+    pending = False
+    since_ckpt = 0
+    t_loop = time.perf_counter()
+    while evals_done < stop:
+        if overlap:
+            state, rec, _ = learn_c(state)
+            if pending:
+                write_rows(rec, evals_done)
+            pending = True
+        else:
+            state, learn_metrics = learn_c(state)
+            sums = score_c(state.agent.actor_params, eval_key_fn(state))
+            state, rec = record_fn(state, learn_metrics, sums)
+            write_rows(rec, evals_done + 1)
+        evals_done += 1
+        since_ckpt += 1
+        if bar is not None:
+            bar.update(cfg.steps_per_eval)
         if since_ckpt >= cfg.checkpoint_every or evals_done == stop:
+            if pending:
+                sums = score_c(state.pending.params, pending_key_fn(state))
+                state, rec = record_pending_fn(state, sums)
+                write_rows(rec, evals_done)
+                pending = False
             timings["train_s"] += time.perf_counter() - t_loop
             t_loop = time.perf_counter()
             wall = elapsed + time.perf_counter() - start_wall

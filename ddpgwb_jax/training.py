@@ -23,10 +23,35 @@ from ddpgwb_jax.buffer import ReplayState, make_buffer
 from ddpgwb_jax import her
 from ddpgwb_jax.config import TrainConfig
 from ddpgwb_jax.demos import make_demos
-from ddpgwb_jax.evaluation import evaluate
+from ddpgwb_jax import evaluation
+from ddpgwb_jax.evaluation import Tally, evaluate
 from ddpgwb_jax.frame_buffer import make_frame_buffer
 from ddpgwb_jax.render import make_renderer, render_from_qpos
 from ddpgwb_jax.types import Transition
+
+
+class PeriodStats(NamedTuple):
+    """A period's training figures at its end, kept until its actor's evaluation is done."""
+
+    env_steps: jax.Array
+    episodes: jax.Array
+    successes: jax.Array
+    updates: jax.Array
+    critic_loss: jax.Array
+    actor_loss: jax.Array
+    bc_mask: jax.Array
+
+
+@struct.dataclass
+class PendingEval:
+    """eval_overlap: the evaluation of the last period's actor, stepped with the training envs."""
+
+    params: object  # the actor under test
+    key: jax.Array  # its evaluation key (the key a separate evaluation would have used)
+    env_state: object  # the test episodes' env states, leading axis [eval_episodes]
+    tally: Tally
+    stats: PeriodStats  # the period's figures for its row of the learning curve
+    active: jax.Array  # [] bool: an evaluation is under way (false before the first period)
 
 
 @struct.dataclass
@@ -45,6 +70,7 @@ class TrainState:
     best_actor_params: object
     best_success: jax.Array  # [] float32 best evaluation success so far (-1 before the first)
     frames: jax.Array | None = None  # obs=image: uint8 [num_envs, views, H, W, 3] current frames
+    pending: PendingEval | None = None  # eval_overlap: the evaluation under way
 
 
 class PeriodRecord(NamedTuple):
@@ -95,6 +121,13 @@ class Trainer(NamedTuple):
     record: Callable
     test_keys: Callable
     test_record: Callable
+    # eval_overlap: `learn_overlapped(ts) -> (ts, record, valid)` runs a period while it finishes
+    # the evaluation of the previous period's actor; `pending_key` and `record_pending` finish
+    # an evaluation on its own (with `score`) at the end and before a checkpoint.
+    overlap: bool = False
+    learn_overlapped: Callable | None = None
+    pending_key: Callable | None = None
+    record_pending: Callable | None = None
 
 
 def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
@@ -157,6 +190,11 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         agent_buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size - demo.batch_size)
     n_envs, n_collect, n_updates = cfg.num_envs, cfg.collect_steps, cfg.updates_per_iter
     a = cfg.agent
+    horizon = env.config.episode_length  # of an evaluation episode, as in `evaluate`
+    overlap = not image and (cfg.eval_overlap == "on" or (
+        cfg.eval_overlap == "auto" and jax.default_backend() != "cpu"))
+    # eval steps a period's collecting leaves to do after it (the rest ride along with it)
+    top_up = max(0, horizon - cfg.iters_per_eval * n_collect)
 
     def epsilon(env_steps: jax.Array) -> jax.Array:
         return jnp.maximum(a.epsilon_start - a.epsilon_decay * env_steps, 0.0)
@@ -174,18 +212,46 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
             next_qpos=env_state.data.qpos[0] if image else None)
         zero = jnp.int32(0)
         demos = None if demo is None else demo.collect(key_demo, buffer.init(example))
+        pending = None
+        if overlap:  # a placeholder until the first period's actor is under test
+            nil = jnp.float32(0.0)
+            pending = start_eval(agent_state.actor_params, jax.random.fold_in(key, 0xE7A1),
+                                 PeriodStats(zero, zero, zero, zero, nil, nil, nil), False)
         return TrainState(agent=agent_state, replay=buffer.init(example), env_state=env_state,
                           demos=demos,
                           key=key, env_steps=zero, episodes=zero, successes=zero, evals=zero,
                           best_actor_params=agent_state.actor_params,
-                          best_success=jnp.float32(-1.0), frames=frames)
+                          best_success=jnp.float32(-1.0), frames=frames, pending=pending)
+
+    def start_eval(params, key, stats: PeriodStats, active) -> PendingEval:
+        """The test episodes' initial states: those `evaluate(..., key, eval_episodes)` starts."""
+        env_state = jax.vmap(env.reset)(jax.random.split(key, cfg.eval_episodes))
+        return PendingEval(params=params, key=key, env_state=env_state,
+                           tally=evaluation.start_tally(cfg.eval_episodes), stats=stats,
+                           active=jnp.asarray(active))
+
+    def eval_actions(p: PendingEval) -> jax.Array:
+        return jax.vmap(agent.act, in_axes=(None, 0))(p.params, p.env_state.obs)
+
+    def eval_reached(p: PendingEval, env_state) -> PendingEval:
+        return p.replace(env_state=env_state,
+                         tally=evaluation.advance(p.tally, env_state, horizon))
 
     def collect_step(ts: TrainState, _):
         key, key_act, key_reset = jax.random.split(ts.key, 3)
         eps = epsilon(ts.env_steps)
         actions, stored = jax.vmap(agent.explore, in_axes=(None, 0, None, 0, 0))(
             ts.agent, ts.env_state.obs, eps, jax.random.split(key_act, n_envs), ts.frames)
-        nxt = jax.vmap(env.step)(ts.env_state, actions)
+        if overlap:  # the test episodes step in the same batch as the training envs
+            both = jax.tree.map(lambda x, y: jnp.concatenate([x, y]), ts.env_state,
+                                ts.pending.env_state)
+            stepped = jax.vmap(env.step)(both, jnp.concatenate([actions,
+                                                                 eval_actions(ts.pending)]))
+            nxt = jax.tree.map(lambda x: x[:n_envs], stepped)
+            ts = ts.replace(pending=eval_reached(ts.pending,
+                                                 jax.tree.map(lambda x: x[n_envs:], stepped)))
+        else:
+            nxt = jax.vmap(env.step)(ts.env_state, actions)
         transition = Transition(obs=ts.env_state.obs, action=stored, reward=nxt.reward,
                                 terminated=nxt.terminated, truncated=nxt.truncated,
                                 next_obs=nxt.obs, t=ts.env_state.t, frames=ts.frames,
@@ -240,28 +306,70 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         """Noise-free test of `eval_episodes` episodes -> [3] success, steps, misbehaviour sums."""
         m = evaluate(lambda *obs: agent.act(actor_params, *obs), env, key, cfg.eval_episodes,
                      render=render_data)
-        steps = jnp.sum(jnp.where(m.success, m.steps, 0)).astype(jnp.float32)
-        return jnp.stack([jnp.sum(m.success), steps, jnp.sum(m.misbehaviour)]).astype(jnp.float32)
+        return evaluation.sums(m)
 
     def eval_key(ts: TrainState) -> jax.Array:
         return jax.random.fold_in(ts.key, ts.evals)
 
-    def record(ts: TrainState, metrics: dict, sums: jax.Array) -> tuple[TrainState, PeriodRecord]:
-        """Keeps the best actor and writes the period's row of the learning curve."""
+    def stats_of(ts: TrainState, metrics: dict) -> PeriodStats:
+        return PeriodStats(env_steps=ts.env_steps, episodes=ts.episodes, successes=ts.successes,
+                           updates=ts.agent.steps, critic_loss=metrics["critic_loss"],
+                           actor_loss=metrics["actor_loss"], bc_mask=metrics["bc_mask"])
+
+    def record_eval(ts: TrainState, stats: PeriodStats, params, sums: jax.Array
+                    ) -> tuple[TrainState, PeriodRecord]:
+        """Keeps the best actor and writes the row of the period that ended with `params`."""
         success = sums[0] / cfg.eval_episodes
-        params = ts.agent.actor_params
         better = success >= ts.best_success
         best = jax.tree.map(lambda n, o: jnp.where(better, n, o), params, ts.best_actor_params)
         ts = ts.replace(evals=ts.evals + 1, best_actor_params=best,
                         best_success=jnp.maximum(success, ts.best_success))
         rec = PeriodRecord(
-            env_steps=ts.env_steps, eval_success=success,
+            env_steps=stats.env_steps, eval_success=success,
             eval_steps=sums[1] / jnp.maximum(sums[0], 1), eval_misbehaviour=sums[2] / cfg.eval_episodes,
-            train_success=ts.successes / jnp.maximum(ts.episodes, 1),
-            train_episodes=ts.episodes, epsilon=epsilon(ts.env_steps),
-            critic_loss=metrics["critic_loss"], actor_loss=metrics["actor_loss"],
-            bc_mask=metrics["bc_mask"], updates=ts.agent.steps)
+            train_success=stats.successes / jnp.maximum(stats.episodes, 1),
+            train_episodes=stats.episodes, epsilon=epsilon(stats.env_steps),
+            critic_loss=stats.critic_loss, actor_loss=stats.actor_loss,
+            bc_mask=stats.bc_mask, updates=stats.updates)
         return ts, rec
+
+    def record(ts: TrainState, metrics: dict, sums: jax.Array) -> tuple[TrainState, PeriodRecord]:
+        """Keeps the best actor and writes the period's row of the learning curve."""
+        return record_eval(ts, stats_of(ts, metrics), ts.agent.actor_params, sums)
+
+    def record_pending(ts: TrainState, sums: jax.Array) -> tuple[TrainState, PeriodRecord]:
+        """The row of the evaluation under way, from its `score` run on its own."""
+        p = ts.pending
+        ts, rec = record_eval(ts, p.stats, p.params, sums)
+        return ts.replace(pending=p.replace(active=jnp.asarray(False))), rec
+
+    def pending_key(ts: TrainState) -> jax.Array:
+        return ts.pending.key
+
+    def learn_overlapped(ts: TrainState) -> tuple[TrainState, PeriodRecord, jax.Array]:
+        """One period whose envs also carry the previous period's test episodes.
+
+        Returns the state, with the evaluation of this period's actor started, and the row of
+        the previous period; `valid` is false when there was none (the first period, or after
+        `record_pending`). Outcomes, best actor and keys are those of learn, score, record.
+        """
+        ts, metrics = learn(ts)
+
+        def step_alone(p: PendingEval, _):
+            return eval_reached(p, jax.vmap(env.step)(p.env_state, eval_actions(p))), None
+
+        p, _ = jax.lax.scan(step_alone, ts.pending, None, length=top_up)
+        done, rec = record_eval(ts, p.stats, p.params,
+                                evaluation.sums(evaluation.metrics_of(p.tally)))
+        valid = p.active
+        keep = lambda n, o: jnp.where(valid, n, o)  # noqa: E731
+        ts = ts.replace(evals=keep(done.evals, ts.evals), best_success=keep(done.best_success,
+                                                                            ts.best_success),
+                        best_actor_params=jax.tree.map(keep, done.best_actor_params,
+                                                       ts.best_actor_params))
+        ts = ts.replace(pending=start_eval(ts.agent.actor_params, eval_key(ts),
+                                           stats_of(ts, metrics), True))
+        return ts, rec, valid
 
     def run_period(ts: TrainState) -> tuple[TrainState, PeriodRecord]:
         ts, metrics = learn(ts)
@@ -290,7 +398,10 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
 
     return Trainer(init=init, run_period=run_period, test=test, train=train, agent=agent,
                    learn=learn, score=score, eval_key=eval_key, record=record,
-                   test_keys=test_keys, test_record=test_record)
+                   test_keys=test_keys, test_record=test_record, overlap=overlap,
+                   learn_overlapped=learn_overlapped if overlap else None,
+                   pending_key=pending_key if overlap else None,
+                   record_pending=record_pending if overlap else None)
 
 
 def seed_keys(cfg: TrainConfig) -> jax.Array:

@@ -164,7 +164,8 @@ def write_seed_results(cell: Cell, run_dir: Path, cfg: dict, summary: dict, comm
 
 
 # settings that change how a run is made, not what it computes
-RUN_ONLY = ("run_dir", "resume", "progress", "checkpoint_every", "stop_after", "devices")
+RUN_ONLY = ("run_dir", "resume", "progress", "checkpoint_every", "stop_after", "devices",
+            "eval_overlap")
 
 
 def import_run(cell: Cell, run_dir: Path) -> list[int]:

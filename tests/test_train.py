@@ -112,3 +112,29 @@ def test_restore_refuses_a_checkpoint_of_another_config(tmp_path):
     other = dataclasses.replace(cfg, num_envs=4)
     with pytest.raises(ValueError, match="does not match this config"):
         run(other, tmp_path / "r", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
+
+
+@pytest.mark.parametrize("eval_every", [400, 40])  # 50 collect steps per period, or 5 (+ 15 alone)
+def test_overlapped_evaluation_writes_the_rows_of_separate_evaluations(tmp_path, eval_every):
+    """eval_overlap=on steps each period's test episodes with the next period's training envs;
+    the learning curve, best actor and final test are those of evaluating after each period,
+    also across checkpoints (where the evaluation under way finishes on its own) and a resume."""
+    cfg = dataclasses.replace(CFG, seeds=2, checkpoint_every=2, eval_every=eval_every,
+                              total_steps=6 * eval_every)
+    off = run(dataclasses.replace(cfg, eval_overlap="off"), tmp_path / "off", env=ToyEnv(),
+              controllers=CONTROLLERS)
+    on = dataclasses.replace(cfg, eval_overlap="on")
+    assert make_train(on, ToyEnv(), CONTROLLERS).overlap
+    assert run(dataclasses.replace(on, stop_after=3), tmp_path / "on", env=ToyEnv(),
+               controllers=CONTROLLERS) is None
+    resumed = run(on, tmp_path / "on", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
+    assert [{k: v for k, v in s.items() if k != "wall_s"} for s in off["seeds"]] == \
+           [{k: v for k, v in s.items() if k != "wall_s"} for s in resumed["seeds"]]
+
+    def curve(name):
+        rows = [json.loads(ln) for ln in (tmp_path / name / "metrics.jsonl").read_text().splitlines()]
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+    assert len(curve("off")) == cfg.num_evals * cfg.seeds
+    assert curve("on") == curve("off")
+    assert len({r["eval_success"] for r in curve("off")}) > 2  # the curve is not flat
