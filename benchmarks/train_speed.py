@@ -89,7 +89,7 @@ def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000) -> di
 
 
 def period_split(task: str, num_seeds: int) -> dict:
-    cfg = resolve([f"task={task}", f"seeds={num_seeds}"])
+    cfg = resolve([f"task={task}", f"seeds={num_seeds}", "eval_overlap=off"])
     env_only = dataclasses.replace(cfg, update_ratio=1e-9)  # 1 update per iteration
     out = {"task": task, "seeds": num_seeds, "num_envs": cfg.num_envs,
            "steps_per_period": cfg.steps_per_eval, "updates_per_period": cfg.iters_per_eval *
@@ -104,6 +104,12 @@ def period_split(task: str, num_seeds: int) -> dict:
             keys = jax.vmap(trainer.eval_key)(state)
             seconds, compile_s = timed(jax.jit(jax.vmap(trainer.score)), params, keys)
             out["eval_s"], out["eval_compile_s"] = round(seconds, 3), round(compile_s, 1)
+    # the default on a GPU: the period's collecting also steps the last period's test episodes
+    trainer = make_train(dataclasses.replace(cfg, eval_overlap="on"))
+    state = jax.jit(jax.vmap(trainer.init))(seed_keys(cfg))
+    seconds, compile_s = timed(jax.jit(jax.vmap(trainer.learn_overlapped)), state)
+    out["overlapped_period_s"], out["overlapped_compile_s"] = round(seconds, 3), round(compile_s, 1)
+    out["separate_period_s"] = round(out["collect_and_update_s"] + out["eval_s"], 3)
     out["update_s"] = round(out["collect_and_update_s"] - out["collect_only_s"], 3)
     out["env_steps_per_s"] = round(num_seeds * cfg.steps_per_eval / out["collect_only_s"])
     out["updates_per_s"] = round(num_seeds * out["updates_per_period"] / max(out["update_s"], 1e-9))
@@ -127,11 +133,13 @@ def main() -> None:
     if args.split:
         rows = [period_split(args.task, s) for s in seeds]
         entry["period_split"] = rows
-        print("| task | seeds | envs/seed | collect s | update s | eval s | env-steps/s | updates/s |")
-        print("|---|---|---|---|---|---|---|---|")
+        print("| task | seeds | envs/seed | collect s | update s | eval s | period, separate eval s"
+              " | period, overlapped eval s | env-steps/s | updates/s |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
         for r in rows:
             print(f"| {r['task']} | {r['seeds']} | {r['num_envs']} | {r['collect_only_s']} | "
-                  f"{r['update_s']} | {r['eval_s']} | {r['env_steps_per_s']:,} | "
+                  f"{r['update_s']} | {r['eval_s']} | {r['separate_period_s']} | "
+                  f"{r['overlapped_period_s']} | {r['env_steps_per_s']:,} | "
                   f"{r['updates_per_s']:,} |", flush=True)
     else:
         print("| seeds | updates/seed | s | updates/s (all seeds) |\n|---|---|---|---|")
