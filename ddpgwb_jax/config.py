@@ -51,7 +51,7 @@ class TrainConfig:
     seeds: int = 1  # independent seeds, vmapped in one program; seed i uses seed + i
     seed: int = 0  # first seed
     total_steps: int = 200_000  # env steps per seed (rounded up to whole evaluation periods)
-    num_envs: int = 32  # envs per seed stepped in parallel
+    num_envs: int = 30  # envs per seed stepped in parallel (30 x 4 x 25 = one period of 3000)
     collect_steps: int = 4  # steps of every env between two update phases
     update_ratio: float = 1.0  # gradient steps per env step (the paper's schedule gives ~1)
     warmup_ramp: bool = True  # at most 5 |buffer| / batch_size updates per phase (reference code)

@@ -9,6 +9,7 @@ import datetime
 import json
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
@@ -102,10 +103,14 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     t0 = time.perf_counter()
     abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=shard),
                             jax.eval_shape(init_fn, keys))
-    learn_c = learn_fn.lower(abstract).compile()
     eval_key_fn = jax.jit(jax.vmap(trainer.eval_key), out_shardings=shard)
     params = abstract.agent.actor_params
-    score_c = score_fn.lower(params, jax.eval_shape(eval_key_fn, abstract)).compile()
+    score_lowered = score_fn.lower(params, jax.eval_shape(eval_key_fn, abstract))
+    # The two big programs compile side by side (XLA compiles outside the GIL).
+    with ThreadPoolExecutor(1) as pool:
+        score_future = pool.submit(score_lowered.compile)
+        learn_c = learn_fn.lower(abstract).compile()
+        score_c = score_future.result()
     metrics_path = run_dir / "metrics.jsonl"
     if resume:
         state, meta = checkpoint.restore(run_dir / CHECKPOINT, abstract)

@@ -358,7 +358,9 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         def step_alone(p: PendingEval, _):
             return eval_reached(p, jax.vmap(env.step)(p.env_state, eval_actions(p))), None
 
-        p, _ = jax.lax.scan(step_alone, ts.pending, None, length=top_up)
+        p = ts.pending
+        if top_up:  # (the default presets need none: no second env.step to compile)
+            p, _ = jax.lax.scan(step_alone, p, None, length=top_up)
         done, rec = record_eval(ts, p.stats, p.params,
                                 evaluation.sums(evaluation.metrics_of(p.tally)))
         valid = p.active

@@ -26,7 +26,9 @@ def test_derived_sizes_follow_the_paper_schedule():
     assert (cfg.steps_per_iter, cfg.updates_per_iter, cfg.iters_per_eval) == (100, 100, 30)
     assert cfg.num_evals * cfg.steps_per_eval == 201_000 and cfg.buffer_capacity == 201_000
     fast = resolve([])
-    assert fast.updates_per_iter == fast.steps_per_iter == 128  # one update per env step
+    assert fast.updates_per_iter == fast.steps_per_iter == 120  # one update per env step
+    # a period is exactly 30 episodes' worth of steps, and as many collect steps as an episode
+    assert fast.steps_per_eval == 3000 and fast.iters_per_eval * fast.collect_steps == 100
 
 
 @pytest.mark.parametrize(
@@ -42,6 +44,7 @@ def test_derived_sizes_follow_the_paper_schedule():
         (["seeds=0"], "seeds must be a positive integer"),
         (["test_episodes=150"], "must be a multiple of eval_episodes"),
         (["stacking"], "expected key=value"),
+        (["eval_overlap=maybe"], "unknown eval_overlap 'maybe'; valid: auto, on, off"),
     ],
 )
 def test_bad_arguments_name_the_valid_choices(argv, message):
