@@ -8,8 +8,10 @@ actor so far is kept. `Trainer.train(key)` runs every period and the final test 
 in one function; the CLI calls the pieces itself so that it can report
 progress and write checkpoints between periods; it compiles the period's training part and one
 `score` program (a batch of `eval_episodes` test episodes), which serves both the periodic
-evaluations and, called `test_episodes / eval_episodes` times, the final test. Every function is
-for one seed: the caller vmaps over seeds, and nothing reduces across them.
+evaluations and, called `test_episodes / eval_episodes` times, the final test. With
+`eval_overlap` the CLI runs `learn_overlapped` instead: each period's collecting also steps the
+previous period's test episodes in the same env batch, with the outcomes of a separate `score`.
+Every function is for one seed: the caller vmaps over seeds, and nothing reduces across them.
 """
 
 from typing import Callable, NamedTuple, Sequence
