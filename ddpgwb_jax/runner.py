@@ -132,7 +132,6 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     stop = min(cfg.num_evals, cfg.stop_after) if cfg.stop_after else cfg.num_evals
     bar = _progress(cfg, evals_done) if main else None
     if overlap:
-        pending_key_fn = jax.jit(jax.vmap(trainer.pending_key), out_shardings=shard)
         record_pending_fn = jax.jit(jax.vmap(trainer.record_pending), donate_argnums=0,
                                     out_shardings=shard)
 
@@ -155,7 +154,7 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     t_loop = time.perf_counter()
     while evals_done < stop:
         if overlap:
-            state, rec, _ = learn_c(state)
+            state, rec = learn_c(state)
             if pending:
                 write_rows(rec, evals_done)
             pending = True
@@ -170,7 +169,7 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
             bar.update(cfg.steps_per_eval)
         if since_ckpt >= cfg.checkpoint_every or evals_done == stop:
             if pending:
-                sums = score_c(state.pending.params, pending_key_fn(state))
+                sums = score_c(state.pending.params, state.pending.key)
                 state, rec = record_pending_fn(state, sums)
                 write_rows(rec, evals_done)
                 pending = False

@@ -123,12 +123,12 @@ class Trainer(NamedTuple):
     record: Callable
     test_keys: Callable
     test_record: Callable
-    # eval_overlap: `learn_overlapped(ts) -> (ts, record, valid)` runs a period while it finishes
-    # the evaluation of the previous period's actor; `pending_key` and `record_pending` finish
-    # an evaluation on its own (with `score`) at the end and before a checkpoint.
+    # eval_overlap: `learn_overlapped(ts) -> (ts, record)` runs a period while it finishes the
+    # evaluation of the previous period's actor; `record_pending` takes the row of an evaluation
+    # finished on its own (`score` of `ts.pending.params` with `ts.pending.key`), at the end and
+    # before a checkpoint.
     overlap: bool = False
     learn_overlapped: Callable | None = None
-    pending_key: Callable | None = None
     record_pending: Callable | None = None
 
 
@@ -345,15 +345,13 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         ts, rec = record_eval(ts, p.stats, p.params, sums)
         return ts.replace(pending=p.replace(active=jnp.asarray(False))), rec
 
-    def pending_key(ts: TrainState) -> jax.Array:
-        return ts.pending.key
-
-    def learn_overlapped(ts: TrainState) -> tuple[TrainState, PeriodRecord, jax.Array]:
+    def learn_overlapped(ts: TrainState) -> tuple[TrainState, PeriodRecord]:
         """One period whose envs also carry the previous period's test episodes.
 
         Returns the state, with the evaluation of this period's actor started, and the row of
-        the previous period; `valid` is false when there was none (the first period, or after
-        `record_pending`). Outcomes, best actor and keys are those of learn, score, record.
+        the previous period, which means nothing when no evaluation was under way (the first
+        period, or after `record_pending`; the state is then left as it was). Outcomes, best
+        actor and keys are those of learn, score, record.
         """
         ts, metrics = learn(ts)
 
@@ -373,7 +371,7 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
                                                        ts.best_actor_params))
         ts = ts.replace(pending=start_eval(ts.agent.actor_params, eval_key(ts),
                                            stats_of(ts, metrics), True))
-        return ts, rec, valid
+        return ts, rec
 
     def run_period(ts: TrainState) -> tuple[TrainState, PeriodRecord]:
         ts, metrics = learn(ts)
@@ -404,7 +402,6 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
                    learn=learn, score=score, eval_key=eval_key, record=record,
                    test_keys=test_keys, test_record=test_record, overlap=overlap,
                    learn_overlapped=learn_overlapped if overlap else None,
-                   pending_key=pending_key if overlap else None,
                    record_pending=record_pending if overlap else None)
 
 
