@@ -48,6 +48,25 @@ def test_reset_step_jit_vmap_and_objects_rest(task):
     np.testing.assert_allclose(obs[:, :3], start[:, :3], atol=5e-3)  # so does the hand
 
 
+def test_reset_state_equals_a_fully_forwarded_one():
+    """Reset computes positions only; a full forward pass changes nothing that is read or stepped."""
+    env, reset, rollout = env_and_fns("stacking")
+    state = reset(jax.random.split(jax.random.key(4), BATCH))
+    full = jax.jit(jax.vmap(lambda d: mjx.forward(env.mjx_model, d)))(state.data)
+    for field in ("xpos", "xmat", "site_xpos", "site_xmat", "geom_xpos", "geom_xmat", "cdof",
+                  "subtree_com", "cam_xpos", "sensordata"):
+        np.testing.assert_allclose(getattr(state.data, field), getattr(full, field), rtol=0,
+                                   atol=1e-6, err_msg=field)  # (XLA fuses the two differently)
+    moves = np.asarray(jax.random.uniform(jax.random.key(5), (BATCH, HORIZON, 5), minval=-1.0))
+    _, (obs, _) = rollout(state, moves)
+    _, (obs_full, _) = rollout(state.replace(data=full), moves)
+    # Objects start exactly touching the table, so a box corner's contact can flip on one ulp of
+    # its quaternion (forward renormalises it once more): the first steps may differ by a fraction
+    # of a millimetre, and the episodes then run alike.
+    gap = np.abs(np.asarray(obs) - np.asarray(obs_full)).max(axis=(0, 2))
+    assert gap.max() < 5e-4 and gap[-10:].max() < 1e-5, gap
+
+
 @pytest.mark.parametrize("task", TASK_NAMES)
 def test_objects_rest_under_mujoco_c(task):
     env, reset, _ = env_and_fns(task)

@@ -122,6 +122,18 @@ def physics_step(m: mjx.Model, d: mjx.Data, ctrl: jax.Array, n_steps: int) -> mj
     return d
 
 
+def place(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """The position-dependent quantities of a state at rest: poses, Jacobian terms, cameras.
+
+    A first state needs no more: its observation, the first IK solve and the renderer read only
+    these, every `mjx.step` recomputes the rest (velocities, contacts, forces) from qpos, qvel and
+    ctrl, and at rest with the gripper open the pad sensors read the zeros `make_data` holds. A
+    full `mjx.forward` here would cost as much as a physics step to compile and to run, and
+    training resets every env at every step (keeping the fresh state only where one ended).
+    """
+    return mjx.camlight(m, mjx.com_pos(m, mjx.kinematics(m, d)))
+
+
 class Env:
     """A batched-friendly MJX env; holds only static data, its methods are pure functions.
 
@@ -180,9 +192,8 @@ class Env:
             qpos = jax.lax.dynamic_update_slice(qpos, pose, (int(ids.object_qpos[i]),))
         target = jnp.array([*cfg.start_pos, 0.0, iiwa.OPENING_MAX])
         ctrl = jnp.concatenate([qpos[ids.arm_qpos], jnp.full((1,), iiwa.FINGER_TRAVEL)])
-        data = mjx.make_data(self.mjx_model, impl=cfg.impl)
-        data = mjx.forward(self.mjx_model, data.replace(qpos=qpos, ctrl=ctrl))
-        return self._finish(data, target, jnp.int32(0))
+        data = mjx.make_data(self.mjx_model, impl=cfg.impl).replace(qpos=qpos, ctrl=ctrl)
+        return self._finish(place(self.mjx_model, data), target, jnp.int32(0))
 
     # ------------------------------------------------------------------- step
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
