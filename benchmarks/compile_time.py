@@ -1,0 +1,65 @@
+"""Seconds to compile the two programs of a training run: one period (learn) and a test (score).
+
+  python benchmarks/compile_time.py [--task stacking] [--seeds 1] [key=value ...]
+
+The programs are the runner's (`jit(vmap(...))` of the trainer's period and test), compiled
+one after the other with the persistent compile cache off, so every figure is a cold compile.
+Extra `key=value` arguments are training overrides. Appends a row to results/compile_time.json.
+"""
+
+import argparse
+import datetime
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ddpgwb_jax import _xla  # noqa: E402
+
+_xla.configure()
+
+import jax  # noqa: E402
+
+from ddpgwb_jax.config import resolve  # noqa: E402
+from ddpgwb_jax.training import make_train  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="stacking")
+    parser.add_argument("--seeds", type=int, default=1)
+    parser.add_argument("--out", default=str(ROOT / "results" / "compile_time.json"))
+    args, overrides = parser.parse_known_args()
+    jax.config.update("jax_enable_compilation_cache", False)
+    cfg = resolve([f"task={args.task}", f"seeds={args.seeds}", *overrides])
+    trainer = make_train(cfg)
+    learn = trainer.learn_overlapped if trainer.overlap else trainer.learn
+    keys = jax.random.split(jax.random.key(0), cfg.seeds)
+    state = jax.eval_shape(jax.vmap(trainer.init), keys)
+    eval_key = jax.eval_shape(jax.vmap(trainer.eval_key), state)
+    row = {"task": args.task, "seeds": args.seeds, "overrides": overrides,
+           "eval_overlap": trainer.overlap}
+    for name, fn, inputs in (("learn", learn, (state,)),
+                             ("score", trainer.score, (state.agent.actor_params, eval_key))):
+        t0 = time.perf_counter()
+        jax.jit(jax.vmap(fn)).lower(*inputs).compile()
+        row[f"{name}_compile_s"] = round(time.perf_counter() - t0, 1)
+    dev = jax.devices()[0]
+    rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                         text=True).stdout.strip()
+    row.update(card=getattr(dev, "device_kind", dev.platform), date=str(datetime.date.today()),
+               revision=rev, command="python benchmarks/compile_time.py " + " ".join(sys.argv[1:]))
+    print("| program | compile s |\n|---|---|")
+    print(f"| learn (one period) | {row['learn_compile_s']} |\n| score (one test) | {row['score_compile_s']} |")
+    out = Path(args.out)
+    rows = json.loads(out.read_text()) if out.is_file() else []
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(rows + [row], indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
