@@ -1,15 +1,17 @@
 """Seconds to compile the two programs of a training run: one period (learn) and a test (score).
 
-  python benchmarks/compile_time.py [--task stacking] [--seeds 1] [key=value ...]
+  python benchmarks/compile_time.py [--task stacking] [--seeds 1] [--programs learn,score] [key=value ...]
 
 The programs are the runner's (`jit(vmap(...))` of the trainer's period and test), compiled
 one after the other with the persistent compile cache off, so every figure is a cold compile.
-Extra `key=value` arguments are training overrides. Appends a row to results/compile_time.json.
+Extra `key=value` arguments are training overrides. Appends a row to results/compile_time.json
+(the git revision, or `$DDPGWB_REVISION` where the tree has no git).
 """
 
 import argparse
 import datetime
 import json
+import os
 import subprocess
 import sys
 import time
@@ -32,6 +34,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="stacking")
     parser.add_argument("--seeds", type=int, default=1)
+    parser.add_argument("--programs", default="learn,score", help="which of learn, score")
     parser.add_argument("--out", default=str(ROOT / "results" / "compile_time.json"))
     args, overrides = parser.parse_known_args()
     jax.config.update("jax_enable_compilation_cache", False)
@@ -43,18 +46,24 @@ def main() -> None:
     eval_key = jax.eval_shape(jax.vmap(trainer.eval_key), state)
     row = {"task": args.task, "seeds": args.seeds, "overrides": overrides,
            "eval_overlap": trainer.overlap}
-    for name, fn, inputs in (("learn", learn, (state,)),
-                             ("score", trainer.score, (state.agent.actor_params, eval_key))):
+    programs = {"learn": (learn, (state,)),
+                "score": (trainer.score, (state.agent.actor_params, eval_key))}
+    wanted = args.programs.split(",")
+    if any(p not in programs for p in wanted):
+        parser.error(f"--programs takes learn and/or score, got {args.programs!r}")
+    for name in wanted:
+        fn, inputs = programs[name]
         t0 = time.perf_counter()
         jax.jit(jax.vmap(fn)).lower(*inputs).compile()
         row[f"{name}_compile_s"] = round(time.perf_counter() - t0, 1)
     dev = jax.devices()[0]
     rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                         text=True).stdout.strip()
+                         text=True).stdout.strip() or os.environ.get("DDPGWB_REVISION", "")
     row.update(card=getattr(dev, "device_kind", dev.platform), date=str(datetime.date.today()),
                revision=rev, command="python benchmarks/compile_time.py " + " ".join(sys.argv[1:]))
-    print("| program | compile s |\n|---|---|")
-    print(f"| learn (one period) | {row['learn_compile_s']} |\n| score (one test) | {row['score_compile_s']} |")
+    print(f"{row['card']}\n| program | compile s |\n|---|---|")
+    for name in wanted:
+        print(f"| {name} | {row[name + '_compile_s']} |")
     out = Path(args.out)
     rows = json.loads(out.read_text()) if out.is_file() else []
     out.parent.mkdir(parents=True, exist_ok=True)
