@@ -37,8 +37,14 @@ def main() -> None:
     parser.add_argument("--programs", default="learn,score", help="which of learn, score")
     parser.add_argument("--out", default=str(ROOT / "results" / "compile_time.json"))
     args, overrides = parser.parse_known_args()
+    wanted = args.programs.split(",")
+    if any(p not in ("learn", "score") for p in wanted):
+        parser.error(f"--programs takes learn and/or score, got {args.programs!r}")
     jax.config.update("jax_enable_compilation_cache", False)
-    cfg = resolve([f"task={args.task}", f"seeds={args.seeds}", *overrides])
+    try:
+        cfg = resolve([f"task={args.task}", f"seeds={args.seeds}", *overrides])
+    except ValueError as err:
+        parser.error(str(err))
     trainer = make_train(cfg)
     learn = trainer.learn_overlapped if trainer.overlap else trainer.learn
     keys = jax.random.split(jax.random.key(0), cfg.seeds)
@@ -48,9 +54,6 @@ def main() -> None:
            "eval_overlap": trainer.overlap}
     programs = {"learn": (learn, (state,)),
                 "score": (trainer.score, (state.agent.actor_params, eval_key))}
-    wanted = args.programs.split(",")
-    if any(p not in programs for p in wanted):
-        parser.error(f"--programs takes learn and/or score, got {args.programs!r}")
     for name in wanted:
         fn, inputs = programs[name]
         t0 = time.perf_counter()
