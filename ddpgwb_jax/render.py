@@ -175,7 +175,8 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
       A Renderer whose functions take one `mjx.Data` (vmap them for a batch).
 
     Raises:
-      ValueError: unknown camera name, or a non-positive resolution.
+      ValueError: unknown camera name, a non-positive resolution, or a camera or light that
+        moves with a body.
     """
     if height < 1 or width < 1:
         raise ValueError(f"image size must be positive, got {height}x{width}")
@@ -209,11 +210,16 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
         model.light_ambient.mean(axis=-1).sum() if model.nlight else 0.0)
     head_diffuse = float(np.asarray(head.diffuse).mean()) * float(bool(head.active))
     # (light id, diffuse, directional): directional lights shine along their fixed direction,
-    # the others from their current position
+    # the others from their position, which must be fixed too (MJX data has no light poses)
     lights = [(i, float(model.light_diffuse[i].mean()),
                int(model.light_type[i]) == int(mujoco.mjtLightType.mjLIGHT_DIRECTIONAL))
               for i in range(model.nlight) if model.light_active[i]]
+    moving_lights = [i for i, _, _ in lights if model.light_bodyid[i] != 0]
+    if moving_lights:
+        raise ValueError(f"light {model.light(moving_lights[0]).name!r} is not fixed in the "
+                         "world body; the renderer supports fixed lights only")
     light_dir = np.asarray(model.light_dir, np.float32)
+    light_pos = np.asarray(pose.light_xpos, np.float32)
 
     def cast(data: mjx.Data, cam: Camera) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Nearest hit distance [P], its index into `order` [P], and world ray directions [P,3]."""
@@ -238,7 +244,7 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
         normal = jnp.where(jnp.sum(normal * dirs, -1, keepdims=True) > 0, -normal, normal)
         light = ambient + head_diffuse * jnp.maximum(-jnp.sum(normal * dirs, -1), 0.0)
         for i, diffuse, is_dir in lights:
-            to_light = -jnp.asarray(light_dir[i]) if is_dir else data.light_xpos[i] - p_world
+            to_light = -jnp.asarray(light_dir[i]) if is_dir else jnp.asarray(light_pos[i]) - p_world
             to_light = to_light / jnp.linalg.norm(to_light, axis=-1, keepdims=True)
             light = light + diffuse * jnp.maximum(jnp.sum(normal * to_light, -1), 0.0)
         rgb = jnp.clip(grgb[k] * light[:, None], 0.0, 1.0)

@@ -8,8 +8,10 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from ddpgwb_jax import render
 from ddpgwb_jax.envs import make_env
@@ -95,3 +97,32 @@ def test_object_masks_match_mujoco_renderer(tmp_path):
     result = json.loads(out.read_text())
     assert result["compared"] >= 8
     assert result["min_iou"] >= 0.9
+
+
+def _lit_scene(light_in_body: bool):
+    light = '<light name="lamp" pos="0 0 0.5" directional="false" diffuse="0.8 0.8 0.8"/>'
+    return mujoco.MjModel.from_xml_string(f"""
+<mujoco>
+  <visual><headlight active="0"/></visual>
+  <worldbody>
+    <camera name="top" pos="0 0 1" xyaxes="1 0 0 0 1 0"/>
+    <geom type="plane" size="1 1 0.01" rgba="0.8 0.8 0.8 1"/>
+    {'' if light_in_body else light}
+    <body name="box" pos="0.3 0 0.05">
+      <freejoint/>
+      <geom type="box" size="0.05 0.05 0.05" rgba="1 0 0 1"/>
+      {light if light_in_body else ''}
+    </body>
+  </worldbody>
+</mujoco>""")
+
+
+def test_point_light_in_the_world_shades_by_distance_and_moving_lights_are_refused():
+    model = _lit_scene(light_in_body=False)
+    r = render.make_renderer(model, height=16, width=16, cameras=("top",))
+    data = mjx.kinematics(mjx.put_model(model), mjx.make_data(model))
+    img = np.asarray(jax.jit(r.render)(data))[0].astype(int)
+    floor = img[:, :, 1]  # the green channel: the floor only (the red box has none)
+    assert floor[8, 8] > floor[0, 0] > 0  # brighter right under the lamp than in the corner
+    with pytest.raises(ValueError, match="not fixed in the world body"):
+        render.make_renderer(_lit_scene(light_in_body=True), height=16, width=16, cameras=("top",))
