@@ -1,9 +1,11 @@
 """Seconds to compile the two programs of a training run: one period (learn) and a test (score).
 
-  python benchmarks/compile_time.py [--task stacking] [--seeds 1] [--programs learn,score] [key=value ...]
+  python benchmarks/compile_time.py [--task stacking] [--seeds 1] [--programs learn,score]
+                                    [key=value ...]
 
-The programs are the runner's (`jit(vmap(...))` of the trainer's period and test), compiled
-one after the other with the persistent compile cache off, so every figure is a cold compile.
+The programs are the runner's (`ddpgwb_jax.runner.programs`: a period and a batch of test
+episodes), lowered and compiled one after the other with the persistent compile cache off, so
+every figure is a cold compile.
 Extra `key=value` arguments are training overrides. Appends a row to results/compile_time.json
 (the git revision, or `$DDPGWB_REVISION` where the tree has no git).
 """
@@ -25,12 +27,14 @@ _xla.configure()
 import jax  # noqa: E402
 
 from ddpgwb_jax.config import resolve  # noqa: E402
-from ddpgwb_jax.training import make_train  # noqa: E402
+from ddpgwb_jax.runner import card, programs, seed_sharding  # noqa: E402
+from ddpgwb_jax.training import make_train, seed_keys  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def main() -> None:
+    """Parses the arguments, compiles the chosen programs, prints and appends their times."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="stacking")
     parser.add_argument("--seeds", type=int, default=1)
@@ -46,23 +50,17 @@ def main() -> None:
     except ValueError as err:
         parser.error(str(err))
     trainer = make_train(cfg)
-    learn = trainer.learn_overlapped if trainer.overlap else trainer.learn
-    keys = jax.random.split(jax.random.key(0), cfg.seeds)
-    state = jax.eval_shape(jax.vmap(trainer.init), keys)
-    eval_key = jax.eval_shape(jax.vmap(trainer.eval_key), state)
+    shard = seed_sharding(cfg)
+    lower = programs(trainer, shard, jax.device_put(seed_keys(cfg), shard))[3]
     row = {"task": args.task, "seeds": args.seeds, "overrides": overrides,
            "eval_overlap": trainer.overlap}
-    programs = {"learn": (learn, (state,)),
-                "score": (trainer.score, (state.agent.actor_params, eval_key))}
     for name in wanted:
-        fn, inputs = programs[name]
         t0 = time.perf_counter()
-        jax.jit(jax.vmap(fn)).lower(*inputs).compile()
+        lower[name]().compile()
         row[f"{name}_compile_s"] = round(time.perf_counter() - t0, 1)
-    dev = jax.devices()[0]
     rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                          text=True).stdout.strip() or os.environ.get("DDPGWB_REVISION", "")
-    row.update(card=getattr(dev, "device_kind", dev.platform), date=str(datetime.date.today()),
+    row.update(card=card(), date=str(datetime.date.today()),
                revision=rev, command="python benchmarks/compile_time.py " + " ".join(sys.argv[1:]))
     print(f"{row['card']}\n| program | compile s |\n|---|---|")
     for name in wanted:

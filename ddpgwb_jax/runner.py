@@ -19,7 +19,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from ddpgwb_jax import checkpoint, distributed
 from ddpgwb_jax.config import TrainConfig, to_dict
 from ddpgwb_jax.names import POLICY_FILE
-from ddpgwb_jax.training import PeriodRecord, make_train, seed_keys
+from ddpgwb_jax.training import PeriodRecord, Trainer, make_train, seed_keys
 
 CHECKPOINT = "checkpoint.msgpack"
 
@@ -30,7 +30,8 @@ def _write_json(path: Path, doc: dict) -> None:
     os.replace(tmp, path)
 
 
-def _card() -> str:
+def card() -> str:
+    """The name of the first device's card (e.g. "NVIDIA H100 80GB HBM3"; "cpu" on the CPU)."""
     dev = jax.devices()[0]
     return getattr(dev, "device_kind", dev.platform)
 
@@ -74,6 +75,27 @@ def seed_sharding(cfg: TrainConfig) -> NamedSharding:
     return NamedSharding(Mesh(np.array(available[:n]), ("seed",)), PartitionSpec("seed"))
 
 
+def programs(trainer: Trainer, shard: NamedSharding, keys: jax.Array):
+    """The jitted, seed-vmapped programs of a run, and how to lower its two big ones.
+
+    Returns:
+      (init_fn, eval_key_fn, abstract, lower): `abstract` is the shape of the training state
+      (sharded like the state), and `lower["learn"]()` / `lower["score"]()` lower a period's
+      program (its evaluation overlapped where `trainer.overlap`) and a batch of test episodes.
+    """
+    init_fn = jax.jit(jax.vmap(trainer.init), out_shardings=shard)
+    learn_fn = jax.jit(jax.vmap(trainer.learn_overlapped if trainer.overlap else trainer.learn),
+                       donate_argnums=0, out_shardings=shard)
+    score_fn = jax.jit(jax.vmap(trainer.score), out_shardings=shard)
+    eval_key_fn = jax.jit(jax.vmap(trainer.eval_key), out_shardings=shard)
+    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=shard),
+                            jax.eval_shape(init_fn, keys))
+    lower = {"learn": lambda: learn_fn.lower(abstract),
+             "score": lambda: score_fn.lower(abstract.agent.actor_params,
+                                             jax.eval_shape(eval_key_fn, abstract))}
+    return init_fn, eval_key_fn, abstract, lower
+
+
 def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = "",
         env=None, controllers=None) -> dict | None:
     """Runs (or continues) a training run and writes its files.
@@ -90,26 +112,19 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     """
     trainer = make_train(cfg, env, controllers)
     shard = seed_sharding(cfg)  # every array below has the seed axis first
-    init_fn = jax.jit(jax.vmap(trainer.init), out_shardings=shard)
     overlap = trainer.overlap  # a period's evaluation runs during the next period
-    learn_fn = jax.jit(jax.vmap(trainer.learn_overlapped if overlap else trainer.learn),
-                       donate_argnums=0, out_shardings=shard)
-    score_fn = jax.jit(jax.vmap(trainer.score), out_shardings=shard)
     record_fn = jax.jit(jax.vmap(trainer.record), donate_argnums=0, out_shardings=shard)
     keys = distributed.to_devices(seed_keys(cfg), shard)
     main = distributed.is_main()  # only process 0 writes files
     timings = {"compile_s": 0.0, "train_s": 0.0, "test_s": 0.0}
 
     t0 = time.perf_counter()
-    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=shard),
-                            jax.eval_shape(init_fn, keys))
-    eval_key_fn = jax.jit(jax.vmap(trainer.eval_key), out_shardings=shard)
-    params = abstract.agent.actor_params
-    score_lowered = score_fn.lower(params, jax.eval_shape(eval_key_fn, abstract))
+    init_fn, eval_key_fn, abstract, lower = programs(trainer, shard, keys)
     # The two big programs compile side by side (XLA compiles outside the GIL).
+    score_lowered = lower["score"]()
     with ThreadPoolExecutor(1) as pool:
         score_future = pool.submit(score_lowered.compile)
-        learn_c = learn_fn.lower(abstract).compile()
+        learn_c = lower["learn"]().compile()
         score_c = score_future.result()
     metrics_path = run_dir / "metrics.jsonl"
     if resume:
@@ -222,7 +237,7 @@ def _summary(cfg: TrainConfig, test: dict, timings: dict, wall: float, command: 
             "wall_s": round(wall, 1),  # seeds run together in one program
         })
     return {
-        "card": _card(),
+        "card": card(),
         "date": datetime.date.today().isoformat(),
         "command": command,
         "task": cfg.task,
