@@ -184,9 +184,17 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
     unknown = [c for c in cameras if c not in names]
     if unknown:
         raise ValueError(f"unknown camera {unknown[0]!r}; the model has {names}")
-    moving = [c for c in cameras if model.cam_bodyid[names.index(c)] != 0]
+    fixed = int(mujoco.mjtCamLight.mjCAMLIGHT_FIXED)
+    moving = [c for c in cameras if model.cam_bodyid[names.index(c)] != 0
+              or int(model.cam_mode[names.index(c)]) != fixed]
     if moving:
         raise ValueError(f"camera {moving[0]!r} is not fixed in the world body")
+    # MJX data holds no light poses, so every light must be fixed too
+    moving = [i for i in range(model.nlight) if model.light_active[i]
+              and (model.light_bodyid[i] != 0 or int(model.light_mode[i]) != fixed)]
+    if moving:
+        raise ValueError(f"light {model.light(moving[0]).name!r} is not fixed in the world "
+                         "body; the renderer supports fixed lights only")
     pose = mujoco.MjData(model)
     mujoco.mj_kinematics(model, pose)
     mujoco.mj_camlight(model, pose)
@@ -209,16 +217,12 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
     ambient = float(np.asarray(head.ambient).mean()) * float(bool(head.active)) + float(
         model.light_ambient.mean(axis=-1).sum() if model.nlight else 0.0)
     head_diffuse = float(np.asarray(head.diffuse).mean()) * float(bool(head.active))
-    # (light id, diffuse, directional): directional lights shine along their fixed direction,
-    # the others from their position, which must be fixed too (MJX data has no light poses)
+    # (light id, diffuse, directional): directional lights shine along their (fixed)
+    # direction, the others from their (fixed) position
     lights = [(i, float(model.light_diffuse[i].mean()),
                int(model.light_type[i]) == int(mujoco.mjtLightType.mjLIGHT_DIRECTIONAL))
               for i in range(model.nlight) if model.light_active[i]]
-    moving_lights = [i for i, _, _ in lights if model.light_bodyid[i] != 0]
-    if moving_lights:
-        raise ValueError(f"light {model.light(moving_lights[0]).name!r} is not fixed in the "
-                         "world body; the renderer supports fixed lights only")
-    light_dir = np.asarray(model.light_dir, np.float32)
+    light_dir = np.asarray(pose.light_xdir, np.float32)
     light_pos = np.asarray(pose.light_xpos, np.float32)
 
     def cast(data: mjx.Data, cam: Camera) -> tuple[jax.Array, jax.Array, jax.Array]:

@@ -99,8 +99,10 @@ def test_object_masks_match_mujoco_renderer(tmp_path):
     assert result["min_iou"] >= 0.9
 
 
-def _lit_scene(light_in_body: bool):
-    light = '<light name="lamp" pos="0 0 0.5" directional="false" diffuse="0.8 0.8 0.8"/>'
+def _lit_scene(light_in_body: bool, mode: str = "fixed"):
+    target = 'target="box"' if mode == "targetbody" else ""
+    light = (f'<light name="lamp" pos="0 0 0.5" directional="false" diffuse="0.8 0.8 0.8" '
+             f'mode="{mode}" {target}/>')
     return mujoco.MjModel.from_xml_string(f"""
 <mujoco>
   <visual><headlight active="0"/></visual>
@@ -126,3 +128,6 @@ def test_point_light_in_the_world_shades_by_distance_and_moving_lights_are_refus
     assert floor[8, 8] > floor[0, 0] > 0  # brighter right under the lamp than in the corner
     with pytest.raises(ValueError, match="not fixed in the world body"):
         render.make_renderer(_lit_scene(light_in_body=True), height=16, width=16, cameras=("top",))
+    with pytest.raises(ValueError, match="not fixed in the world body"):  # in the world, aimed at the box
+        render.make_renderer(_lit_scene(light_in_body=False, mode="targetbody"), height=16,
+                             width=16, cameras=("top",))
