@@ -27,7 +27,8 @@ _xla.configure()
 import jax  # noqa: E402
 
 from ddpgwb_jax.config import resolve  # noqa: E402
-from ddpgwb_jax.runner import card, programs, seed_sharding  # noqa: E402
+from ddpgwb_jax.distributed import card  # noqa: E402
+from ddpgwb_jax.runner import programs, seed_sharding  # noqa: E402
 from ddpgwb_jax.training import make_train, seed_keys  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -29,15 +29,11 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import rollout as mj_rollout  # noqa: E402
 
+from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import TASKS, make_env  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 NUM_ENVS = (1, 256, 1024, 4096, 16384)
-
-
-def card_name() -> str:
-    dev = jax.devices()[0]
-    return getattr(dev, "device_kind", dev.platform)
 
 
 def mjx_steps_per_s(task: str, num_envs: int, horizon: int, repeats: int = 2,
@@ -169,7 +165,7 @@ def main() -> None:
     command = "python benchmarks/env_throughput.py " + " ".join(sys.argv[1:])
     (ROOT / "results").mkdir(exist_ok=True)
     if args.part == "gpu":
-        out = {"card": card_name(), **meta(command), "tasks": {}}
+        out = {"card": card(), **meta(command), "tasks": {}}
         sizes = [int(n) for n in args.num_envs.split(",")]
         print("| task | " + " | ".join(f"MJX {n}" for n in sizes) + " | MuJoCo C all cores |")
         print("|---" * (len(sizes) + 2) + "|")

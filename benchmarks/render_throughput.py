@@ -17,10 +17,9 @@ from ddpgwb_jax import _xla  # noqa: E402
 
 _xla.configure()
 
-import jax  # noqa: E402
-
 from env_throughput import mjx_steps_per_s  # noqa: E402
 
+from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.render import make_renderer  # noqa: E402
 
@@ -38,7 +37,6 @@ def main() -> None:
     p.add_argument("--size", type=int, default=128)
     p.add_argument("--out", default="")
     args = p.parse_args()
-    dev = jax.devices()[0]
     rows = []
     print("| task | num_envs | state env-steps/s | rendered env-steps/s | ratio |")
     print("|---|---|---|---|---|")
@@ -52,7 +50,7 @@ def main() -> None:
             print(f"| {task} | {n} | {state:,.0f} | {rendered:,.0f} | {rendered / state:.1%} |",
                   flush=True)
     if args.out:
-        doc = {"card": getattr(dev, "device_kind", dev.platform),
+        doc = {"card": card(),
                "date": datetime.date.today().isoformat(),
                "command": "python benchmarks/render_throughput.py " + " ".join(sys.argv[1:]),
                "views": 2, "size": args.size, "rows": rows}

@@ -30,16 +30,12 @@ import jax.numpy as jnp  # noqa: E402
 from ddpgwb_jax.buffer import make_buffer  # noqa: E402
 from ddpgwb_jax.config import AgentConfig, resolve  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
+from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.training import agent_for, make_train, seed_keys  # noqa: E402
 from ddpgwb_jax.types import Transition  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def card() -> str:
-    dev = jax.devices()[0]
-    return getattr(dev, "device_kind", dev.platform)
 
 
 def timed(fn, *args, repeats: int = 2):

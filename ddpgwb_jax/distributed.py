@@ -20,6 +20,12 @@ from jax.experimental import multihost_utils
 ENV_VARS = ("DDPGWB_COORDINATOR", "DDPGWB_NUM_PROCESSES", "DDPGWB_PROCESS_ID")
 
 
+def card() -> str:
+    """The name of the first device's card (e.g. "NVIDIA H100 80GB HBM3"; "cpu" on the CPU)."""
+    dev = jax.devices()[0]
+    return getattr(dev, "device_kind", dev.platform)
+
+
 def maybe_initialize() -> bool:
     """Starts jax.distributed when the environment asks for it; returns whether it did.
 

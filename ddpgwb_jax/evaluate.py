@@ -173,13 +173,12 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    import jax
+    from ddpgwb_jax.distributed import card
 
     tasks = list(TASKS) if cfg.task == "all" else [cfg.task]
     trained = cfg.policy not in (*VARIANTS, "all")  # a run directory
     variants = list(VARIANTS) if cfg.policy == "all" else [cfg.policy]
-    dev = jax.devices()[0]
-    print(f"{cfg.episodes} episodes each on {getattr(dev, 'device_kind', dev.platform)}")
+    print(f"{cfg.episodes} episodes each on {card()}")
     print("| task | policy | step limit | success | mean steps (successes) | misbehaviour | wall s |")
     print("|---|---|---|---|---|---|---|")
     results = {}
@@ -192,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {task} | {v} | {r['episode_length']} | {r['success_rate']:.2%} | {r['mean_steps']:.1f} | "
                   f"{r['misbehaviour_rate']:.2%} | {r['wall_s']} |", flush=True)
     if cfg.out:
-        doc = {"card": getattr(dev, "device_kind", dev.platform),
+        doc = {"card": card(),
                "date": datetime.date.today().isoformat(),
                "command": "python -m ddpgwb_jax.evaluate " + " ".join(argv), "tasks": results}
         Path(cfg.out).write_text(json.dumps(doc, indent=2) + "\n")

@@ -30,12 +30,6 @@ def _write_json(path: Path, doc: dict) -> None:
     os.replace(tmp, path)
 
 
-def card() -> str:
-    """The name of the first device's card (e.g. "NVIDIA H100 80GB HBM3"; "cpu" on the CPU)."""
-    dev = jax.devices()[0]
-    return getattr(dev, "device_kind", dev.platform)
-
-
 def _rows(cfg: TrainConfig, rec: PeriodRecord, evals_done: int, wall: float) -> list[dict]:
     host = distributed.to_host(rec._asdict())
     rows = []
@@ -237,7 +231,7 @@ def _summary(cfg: TrainConfig, test: dict, timings: dict, wall: float, command: 
             "wall_s": round(wall, 1),  # seeds run together in one program
         })
     return {
-        "card": card(),
+        "card": distributed.card(),
         "date": datetime.date.today().isoformat(),
         "command": command,
         "task": cfg.task,

@@ -26,6 +26,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
+from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
 from ddpgwb_jax.evaluation import evaluate, summarize  # noqa: E402
@@ -74,8 +75,7 @@ def main() -> int:
                              "success_rate": res["success_rate"], "mean_steps": res["mean_steps"]})
                 print(f"| {kind} | {prob} | {length} | {100 * res['success_rate']:.1f}% | "
                       f"{res['mean_steps']:.1f} |", flush=True)
-    dev = jax.devices()[0]
-    doc = {"card": getattr(dev, "device_kind", dev.platform), "date": datetime.date.today().isoformat(),
+    doc = {"card": card(), "date": datetime.date.today().isoformat(),
            "command": "python experiments/base_robustness.py " + " ".join(sys.argv[1:]),
            "task": args.task, "episodes": args.episodes, "rows": rows}
     out = Path(args.out) if args.out else ROOT / "results" / f"base_robustness_{args.task}.json"

@@ -32,6 +32,7 @@ import optax  # noqa: E402
 
 from ddpgwb_jax.agent.networks import Actor  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
+from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.evaluation import evaluate  # noqa: E402
 
@@ -143,11 +144,10 @@ def main() -> int:
                 o, lv = collect(params, which, args.mix, jax.random.key(100 + r))
                 data = np.concatenate([data, np.asarray(o)[np.asarray(lv)]])
 
-    dev = jax.devices()[0]
     out = Path(args.out) if args.out else ROOT / "results" / f"bc_probe_{args.task}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
-        "task": args.task, "card": getattr(dev, "device_kind", dev.platform),
+        "task": args.task, "card": card(),
         "date": datetime.date.today().isoformat(),
         "command": "python experiments/bc_probe.py " + " ".join(sys.argv[1:]),
         "episodes": n, "steps_per_round": args.steps, "mix": args.mix, "noise": args.noise,

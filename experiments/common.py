@@ -204,19 +204,17 @@ def _write_base(cell: Cell, res: dict, episodes: int, meta: dict) -> None:
 
 def run_base(cell: Cell, episodes: int = 1000) -> None:
     """Evaluates a base controller (a cell of one 'seed': the evaluation seed 0)."""
-    import jax
-
+    from ddpgwb_jax.distributed import card
     from ddpgwb_jax.evaluate import EvaluateConfig, evaluate_controllers
 
     cfg = EvaluateConfig(task=cell.task, policy=cell.controller, episodes=episodes, seed=0,
                          episode_length=cell.episode_length, ensemble_length=cell.episode_length)
     res = evaluate_controllers(cell.task, [cell.controller], cfg)[cell.controller]
-    dev = jax.devices()[0]
     command = (f"python -m ddpgwb_jax.evaluate task={cell.task} policy={cell.controller} "
                f"episodes={episodes} seed=0 episode_length={cell.episode_length} "
                f"ensemble_length={cell.episode_length}")
     _write_base(cell, res, episodes, {"git": git_revision(),
-                                      "card": getattr(dev, "device_kind", dev.platform),
+                                      "card": card(),
                                       "date": datetime.date.today().isoformat(),
                                       "command": command})
 
