@@ -215,12 +215,14 @@ def make_agent(
     def actor_loss_fn(actor_params, critic_params, obs: jax.Array, frames: jax.Array | None,
                       guide: jax.Array, allowed: jax.Array):
         a = pi(actor_params, obs, frames)
-        # one critic pass over mu(s) and the guide actions (constants: no gradient through them)
-        candidates = jnp.concatenate([a[:, None], jax.lax.stop_gradient(guide)], axis=1)
-        obs_k = jnp.broadcast_to(obs[:, None], (*candidates.shape[:2], net_obs_dim))
-        q = q_value(critic_params, obs_k, candidates)  # [B, K + 1]
+        q_a = q_value(critic_params, obs, a)  # [B], differentiated through mu(s)
+        # The guide actions are constants: their critic pass is separate, so the backward pass
+        # runs over the B rows of mu(s) only, not over all B * (K + 1) candidates.
+        guide = jax.lax.stop_gradient(guide)
+        q_g = q_value(critic_params, jnp.broadcast_to(obs[:, None], (*guide.shape[:2],
+                                                                     net_obs_dim)), guide)
         # Only allowed rows may clone (DDPGfD: demo transitions); others never beat mu(s).
-        q_a, q_g = q[:, 0], jnp.where(allowed[:, None], q[:, 1:], -jnp.inf)
+        q_g = jnp.where(allowed[:, None], q_g, -jnp.inf)
         bc_on = cfg.bc_filter and algo != "residual"
         loss, metrics = losses.actor_loss(a, q_a, guide, q_g, cfg.bc_lambda, bc_on)
         return loss, {**metrics, "actor_loss": loss}
