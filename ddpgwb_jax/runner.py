@@ -143,6 +143,8 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     if overlap:
         record_pending_fn = jax.jit(jax.vmap(trainer.record_pending), donate_argnums=0,
                                     out_shardings=shard)
+        # the actor and key of each seed's oldest evaluation under way
+        oldest_fn = jax.jit(jax.vmap(trainer.first_pending), out_shardings=shard)
 
     def write_rows(rec: PeriodRecord, evals: int) -> None:
         rows = _rows(cfg, rec, evals, elapsed + time.perf_counter() - start_wall)
@@ -155,18 +157,19 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
                 f"train {np.mean([r['train_success'] for r in rows]):.0%} "
                 f"eps {rows[0]['epsilon']:.2f}", refresh=False)
 
-    # With overlap the row of period k is written after period k + 1 (its evaluation ran then);
-    # before a checkpoint the evaluation under way finishes on its own, so a checkpoint never
-    # holds one and `evals_done` periods always have their rows.
-    pending = False
+    # With overlap the row of period k is written after period k + eval_slots (its evaluation
+    # ran during the periods between); before a checkpoint the evaluations under way finish on
+    # their own, oldest first, so a checkpoint never holds one and `evals_done` periods always
+    # have their rows.
+    slots, pending = trainer.eval_slots, 0  # evaluations under way
     since_ckpt = 0
     t_loop = time.perf_counter()
     while evals_done < stop:
         if overlap:
             state, rec = learn_c(state)
-            if pending:
-                write_rows(rec, evals_done)
-            pending = True
+            if pending == slots:  # the oldest evaluation finished with this period
+                write_rows(rec, evals_done - slots + 1)
+            pending = min(pending + 1, slots)
         else:
             state, learn_metrics = learn_c(state)
             sums = score_c(state.agent.actor_params, eval_key_fn(state))
@@ -177,11 +180,10 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
         if bar is not None:
             bar.update(cfg.steps_per_eval)
         if since_ckpt >= cfg.checkpoint_every or evals_done == stop:
-            if pending:
-                sums = score_c(state.pending.params, state.pending.key)
-                state, rec = record_pending_fn(state, sums)
-                write_rows(rec, evals_done)
-                pending = False
+            for i in range(pending):
+                state, rec = record_pending_fn(state, score_c(*oldest_fn(state)))
+                write_rows(rec, evals_done - pending + 1 + i)
+            pending = 0
             timings["train_s"] += time.perf_counter() - t_loop
             t_loop = time.perf_counter()
             wall = elapsed + time.perf_counter() - start_wall

@@ -10,7 +10,9 @@ progress and write checkpoints between periods; it compiles the period's trainin
 `score` program (a batch of `eval_episodes` test episodes), which serves both the periodic
 evaluations and, called `test_episodes / eval_episodes` times, the final test. With
 `eval_overlap` the CLI runs `learn_overlapped` instead: each period's collecting also steps the
-previous period's test episodes in the same env batch, with the outcomes of a separate `score`.
+test episodes of earlier periods in the same env batch, with the outcomes of a separate `score`.
+A period shorter than an episode carries the evaluations of the last `eval_slots` periods at
+once, each for as many periods as its episodes need, so no test step runs on its own.
 Every function is for one seed: the caller vmaps over seeds, and nothing reduces across them.
 """
 
@@ -46,14 +48,17 @@ class PeriodStats(NamedTuple):
 
 @struct.dataclass
 class PendingEval:
-    """eval_overlap: the evaluation of the last period's actor, stepped with the training envs."""
+    """eval_overlap: the evaluations under way, stepped with the training envs.
+
+    Every leaf has a leading slot axis [eval_slots], the oldest evaluation first.
+    """
 
     params: object  # the actor under test
     key: jax.Array  # its evaluation key (the key a separate evaluation would have used)
     env_state: object  # the test episodes' env states, leading axis [eval_episodes]
     tally: Tally
     stats: PeriodStats  # the period's figures for its row of the learning curve
-    active: jax.Array  # [] bool: an evaluation is under way (false before the first period)
+    active: jax.Array  # bool: an evaluation is under way in the slot (false before it starts)
 
 
 @struct.dataclass
@@ -72,7 +77,7 @@ class TrainState:
     best_actor_params: object
     best_success: jax.Array  # [] float32 best evaluation success so far (-1 before the first)
     frames: jax.Array | None = None  # obs=image: uint8 [num_envs, views, H, W, 3] current frames
-    pending: PendingEval | None = None  # eval_overlap: the evaluation under way
+    pending: PendingEval | None = None  # eval_overlap: the evaluations under way
 
 
 class PeriodRecord(NamedTuple):
@@ -123,11 +128,14 @@ class Trainer(NamedTuple):
     record: Callable
     test_keys: Callable
     test_record: Callable
-    # eval_overlap: `learn_overlapped(ts) -> (ts, record)` runs a period while it finishes the
-    # evaluation of the previous period's actor; `record_pending` takes the row of an evaluation
-    # finished on its own (`score` of `ts.pending.params` with `ts.pending.key`), at the end and
-    # before a checkpoint.
+    # eval_overlap: `learn_overlapped(ts) -> (ts, record)` runs a period while it steps the
+    # evaluations under way and returns the row of the oldest, which finishes with it (the
+    # period `eval_slots` periods earlier); `record_pending` takes the row of the oldest
+    # evaluation under way when it has finished on its own (`score` of its actor with its
+    # key, `first_pending`), at the end and before a checkpoint.
     overlap: bool = False
+    eval_slots: int = 0
+    first_pending: Callable | None = None
     learn_overlapped: Callable | None = None
     record_pending: Callable | None = None
 
@@ -195,8 +203,9 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
     horizon = env.config.episode_length  # of an evaluation episode, as in `evaluate`
     overlap = not image and (cfg.eval_overlap == "on" or (
         cfg.eval_overlap == "auto" and jax.default_backend() != "cpu"))
-    # eval steps a period's collecting leaves to do after it (the rest ride along with it)
-    top_up = max(0, horizon - cfg.iters_per_eval * n_collect)
+    # evaluations under way at once: each rides along for as many periods as an episode needs
+    period_steps = cfg.iters_per_eval * n_collect
+    slots = -(-horizon // period_steps) if overlap else 0
 
     def epsilon(env_steps: jax.Array) -> jax.Array:
         return jnp.maximum(a.epsilon_start - a.epsilon_decay * env_steps, 0.0)
@@ -215,10 +224,9 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         zero = jnp.int32(0)
         demos = None if demo is None else demo.collect(key_demo, buffer.init(example))
         pending = None
-        if overlap:  # a placeholder until the first period's actor is under test
-            nil = jnp.float32(0.0)
-            pending = start_eval(agent_state.actor_params, jax.random.fold_in(key, 0xE7A1),
-                                 PeriodStats(zero, zero, zero, zero, nil, nil, nil), False)
+        if overlap:  # placeholders until the first periods' actors are under test
+            pending = jax.tree.map(lambda x: jnp.stack([x] * slots),
+                                   idle_eval(agent_state.actor_params, key))
         return TrainState(agent=agent_state, replay=buffer.init(example), env_state=env_state,
                           demos=demos,
                           key=key, env_steps=zero, episodes=zero, successes=zero, evals=zero,
@@ -232,8 +240,25 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
                            tally=evaluation.start_tally(cfg.eval_episodes), stats=stats,
                            active=jnp.asarray(active))
 
+    def idle_eval(params, key) -> PendingEval:
+        zero, nil = jnp.int32(0), jnp.float32(0.0)
+        return start_eval(params, jax.random.fold_in(key, 0xE7A1),
+                          PeriodStats(zero, zero, zero, zero, nil, nil, nil), False)
+
     def eval_actions(p: PendingEval) -> jax.Array:
         return jax.vmap(agent.act, in_axes=(None, 0))(p.params, p.env_state.obs)
+
+    def flat(tree, n: int):
+        """Merges the two leading axes of every leaf (n: their product)."""
+        return jax.tree.map(lambda x: x.reshape(n, *x.shape[2:]), tree)
+
+    def split(tree, k: int, m: int):
+        """[k * m, ...] -> [k, m, ...]."""
+        return jax.tree.map(lambda x: x.reshape(k, m, *x.shape[1:]), tree)
+
+    def pop_oldest(p: PendingEval, new: PendingEval) -> PendingEval:
+        """Slot 0 leaves, the others move up one, and `new` takes the last slot."""
+        return jax.tree.map(lambda x, n: jnp.concatenate([x[1:], n[None]]), p, new)
 
     def eval_reached(p: PendingEval, env_state) -> PendingEval:
         return p.replace(env_state=env_state,
@@ -245,13 +270,15 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         actions, stored = jax.vmap(agent.explore, in_axes=(None, 0, None, 0, 0))(
             ts.agent, ts.env_state.obs, eps, jax.random.split(key_act, n_envs), ts.frames)
         if overlap:  # the test episodes step in the same batch as the training envs
+            p, n_eval = ts.pending, slots * cfg.eval_episodes
             both = jax.tree.map(lambda x, y: jnp.concatenate([x, y]), ts.env_state,
-                                ts.pending.env_state)
-            stepped = jax.vmap(env.step)(both, jnp.concatenate([actions,
-                                                                 eval_actions(ts.pending)]))
+                                flat(p.env_state, n_eval))
+            eval_act = flat(jax.vmap(eval_actions)(p), n_eval)
+            stepped = jax.vmap(env.step)(both, jnp.concatenate([actions, eval_act]))
             nxt = jax.tree.map(lambda x: x[:n_envs], stepped)
-            ts = ts.replace(pending=eval_reached(ts.pending,
-                                                 jax.tree.map(lambda x: x[n_envs:], stepped)))
+            reached = split(jax.tree.map(lambda x: x[n_envs:], stepped), slots,
+                            cfg.eval_episodes)
+            ts = ts.replace(pending=jax.vmap(eval_reached)(p, reached))
         else:
             nxt = jax.vmap(env.step)(ts.env_state, actions)
         transition = Transition(obs=ts.env_state.obs, action=stored, reward=nxt.reward,
@@ -311,7 +338,11 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         return evaluation.sums(m)
 
     def eval_key(ts: TrainState) -> jax.Array:
-        return jax.random.fold_in(ts.key, ts.evals)
+        """The key of the evaluation of the current actor: the one after all those started."""
+        started = ts.evals
+        if ts.pending is not None:
+            started = started + jnp.sum(ts.pending.active)
+        return jax.random.fold_in(ts.key, started)
 
     def stats_of(ts: TrainState, metrics: dict) -> PeriodStats:
         return PeriodStats(env_steps=ts.env_steps, episodes=ts.episodes, successes=ts.successes,
@@ -339,39 +370,43 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         """Keeps the best actor and writes the period's row of the learning curve."""
         return record_eval(ts, stats_of(ts, metrics), ts.agent.actor_params, sums)
 
+    def oldest_eval(ts: TrainState, slot=0) -> PendingEval:
+        return jax.tree.map(lambda x: x[slot], ts.pending)
+
+    def first_pending(ts: TrainState) -> tuple[object, jax.Array]:
+        """(actor, key) of the oldest evaluation under way (slots are in age order, idle first)."""
+        p = oldest_eval(ts, jnp.argmax(ts.pending.active))
+        return p.params, p.key
+
     def record_pending(ts: TrainState, sums: jax.Array) -> tuple[TrainState, PeriodRecord]:
-        """The row of the evaluation under way, from its `score` run on its own."""
-        p = ts.pending
+        """The row of the oldest evaluation under way, from its `score` run on its own."""
+        slot = jnp.argmax(ts.pending.active)
+        p = oldest_eval(ts, slot)
         ts, rec = record_eval(ts, p.stats, p.params, sums)
-        return ts.replace(pending=p.replace(active=jnp.asarray(False))), rec
+        return ts.replace(pending=ts.pending.replace(
+            active=ts.pending.active.at[slot].set(False))), rec
 
     def learn_overlapped(ts: TrainState) -> tuple[TrainState, PeriodRecord]:
-        """One period whose envs also carry the previous period's test episodes.
+        """One period whose envs also carry the test episodes of the evaluations under way.
 
         Returns the state, with the evaluation of this period's actor started, and the row of
-        the previous period, which means nothing when no evaluation was under way (the first
-        period, or after `record_pending`; the state is then left as it was). Outcomes, best
-        actor and keys are those of learn, score, record.
+        the oldest evaluation, which finishes with this period (that of `eval_slots` periods
+        earlier). The row means nothing when that slot held no evaluation (the first
+        `eval_slots` periods, or after `record_pending`; the state is then left as it was).
+        Outcomes, best actor and keys are those of learn, score, record.
         """
         ts, metrics = learn(ts)
-
-        def step_alone(p: PendingEval, _):
-            return eval_reached(p, jax.vmap(env.step)(p.env_state, eval_actions(p))), None
-
-        p = ts.pending
-        if top_up:  # (the default presets need none: no second env.step to compile)
-            p, _ = jax.lax.scan(step_alone, p, None, length=top_up)
+        p = oldest_eval(ts)
         done, rec = record_eval(ts, p.stats, p.params,
                                 evaluation.sums(evaluation.metrics_of(p.tally)))
-        valid = p.active
-        keep = lambda n, o: jnp.where(valid, n, o)  # noqa: E731
+        keep = lambda n, o: jnp.where(p.active, n, o)  # noqa: E731
         ts = ts.replace(evals=keep(done.evals, ts.evals), best_success=keep(done.best_success,
                                                                             ts.best_success),
                         best_actor_params=jax.tree.map(keep, done.best_actor_params,
-                                                       ts.best_actor_params))
-        ts = ts.replace(pending=start_eval(ts.agent.actor_params, eval_key(ts),
-                                           stats_of(ts, metrics), True))
-        return ts, rec
+                                                       ts.best_actor_params),
+                        pending=ts.pending.replace(active=ts.pending.active.at[0].set(False)))
+        new = start_eval(ts.agent.actor_params, eval_key(ts), stats_of(ts, metrics), True)
+        return ts.replace(pending=pop_oldest(ts.pending, new)), rec
 
     def run_period(ts: TrainState) -> tuple[TrainState, PeriodRecord]:
         ts, metrics = learn(ts)
@@ -401,6 +436,7 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
     return Trainer(init=init, run_period=run_period, test=test, train=train, agent=agent,
                    learn=learn, score=score, eval_key=eval_key, record=record,
                    test_keys=test_keys, test_record=test_record, overlap=overlap,
+                   eval_slots=slots, first_pending=first_pending if overlap else None,
                    learn_overlapped=learn_overlapped if overlap else None,
                    record_pending=record_pending if overlap else None)
 

@@ -114,17 +114,23 @@ def test_restore_refuses_a_checkpoint_of_another_config(tmp_path):
         run(other, tmp_path / "r", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
 
 
-@pytest.mark.parametrize("eval_every", [400, 40])  # 50 collect steps per period, or 5 (+ 15 alone)
-def test_overlapped_evaluation_writes_the_rows_of_separate_evaluations(tmp_path, eval_every):
-    """eval_overlap=on steps each period's test episodes with the next period's training envs;
+# Periods of 50 collect steps (one evaluation under way at a time), or of 5: each evaluation
+# (10 steps) then rides along with the next two periods, two at once; checkpoints every 2
+# periods, or every 5 so that both slots fill before the first.
+@pytest.mark.parametrize("eval_every,checkpoint_every,periods", [(400, 2, 6), (40, 2, 6),
+                                                                 (40, 5, 8)])
+def test_overlapped_evaluation_writes_the_rows_of_separate_evaluations(
+        tmp_path, eval_every, checkpoint_every, periods):
+    """eval_overlap=on steps each period's test episodes with later periods' training envs;
     the learning curve, best actor and final test are those of evaluating after each period,
-    also across checkpoints (where the evaluation under way finishes on its own) and a resume."""
-    cfg = dataclasses.replace(CFG, seeds=2, checkpoint_every=2, eval_every=eval_every,
-                              total_steps=6 * eval_every)
+    also across checkpoints (where the evaluations under way finish on their own) and a resume."""
+    cfg = dataclasses.replace(CFG, seeds=2, checkpoint_every=checkpoint_every,
+                              eval_every=eval_every, total_steps=periods * eval_every)
     off = run(dataclasses.replace(cfg, eval_overlap="off"), tmp_path / "off", env=ToyEnv(),
               controllers=CONTROLLERS)
     on = dataclasses.replace(cfg, eval_overlap="on")
-    assert make_train(on, ToyEnv(), CONTROLLERS).overlap
+    trainer = make_train(on, ToyEnv(), CONTROLLERS)
+    assert trainer.overlap and trainer.eval_slots == (1 if eval_every == 400 else 2)
     assert run(dataclasses.replace(on, stop_after=3), tmp_path / "on", env=ToyEnv(),
                controllers=CONTROLLERS) is None
     resumed = run(on, tmp_path / "on", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
