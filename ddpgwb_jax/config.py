@@ -36,6 +36,9 @@ class AgentConfig:
     base_bootstrap: bool = True  # max over base actions in the critic target (Eq. 3 / 7)
     bc_filter: bool = True  # Q-filtered behaviour cloning in the actor loss (Eq. 4 / 8)
     target_actor: bool = True  # use the target actor in the critic target (else the online one)
+    # Critic burn-in: env steps per seed before the actor's first update (the critic learns
+    # alone until then; for Residual RL the executed policy stays the base controller)
+    actor_delay: int = 0
     # Network inputs (not in the paper, which feeds the raw 20-D state; false/false gives that):
     obs_norm: bool = True  # scale the state inputs by the env's fixed centre and spread
     rel_features: bool = True  # also feed the env's hand-to-object, object-to-target offsets
@@ -147,6 +150,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError("image_size must be at least 8 and render_slots positive")
     if cfg.update_ratio <= 0 or cfg.stop_after < 0 or cfg.seed < 0:
         raise ValueError("update_ratio must be positive; stop_after and seed must be >= 0")
+    if cfg.agent.actor_delay < 0:
+        raise ValueError(f"agent.actor_delay must be >= 0, got {cfg.agent.actor_delay}")
     a = cfg.agent
     if a.batch_size < 1 or a.buffer_size < a.batch_size or a.hidden < 1:
         raise ValueError("agent.batch_size and agent.hidden must be positive and "

@@ -298,7 +298,7 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         return ts, transition
 
     def update_step(carry, i):
-        agent_state, replay, demos, key, active = carry
+        agent_state, replay, demos, key, active, actor_on = carry
         key, key_sample, key_demo = jax.random.split(key, 3)
         if demo is None:
             new_state, metrics = agent.update(agent_state, sample(replay, key_sample))
@@ -307,9 +307,14 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
                                  demo.buffer.sample(demos, key_demo),
                                  agent_buffer.sample(replay, key_sample))
             new_state, metrics = agent.update(agent_state, batch, demo.is_demo)
+        if a.actor_delay:  # critic burn-in: the actor and its target stay as they were
+            keep = lambda n, o: jnp.where(actor_on, n, o)  # noqa: E731
+            new_state = new_state.replace(**{
+                f: jax.tree.map(keep, getattr(new_state, f), getattr(agent_state, f))
+                for f in ("actor_params", "target_actor_params", "actor_opt_state")})
         ok = i < active  # the warm-up ramp: skipped steps leave the agent unchanged
         agent_state = jax.tree.map(lambda n, o: jnp.where(ok, n, o), new_state, agent_state)
-        return (agent_state, replay, demos, key, active), (metrics, ok)
+        return (agent_state, replay, demos, key, active, actor_on), (metrics, ok)
 
     def iteration(ts: TrainState, _):
         # COLLECT
@@ -321,8 +326,10 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
         if cfg.warmup_ramp:
             active = jnp.minimum(active, 5 * replay.size // a.batch_size)
         key, key_update = jax.random.split(ts.key)
-        (agent_state, _, _, _, _), (metrics, ok) = jax.lax.scan(
-            update_step, (ts.agent, replay, ts.demos, key_update, active), jnp.arange(n_updates))
+        actor_on = ts.env_steps >= a.actor_delay
+        (agent_state, *_), (metrics, ok) = jax.lax.scan(
+            update_step, (ts.agent, replay, ts.demos, key_update, active, actor_on),
+            jnp.arange(n_updates))
         ts = ts.replace(agent=agent_state, replay=replay, key=key)
         return ts, ({k: metrics[k] for k in ("critic_loss", "actor_loss", "bc_mask")}, ok)
 

@@ -149,3 +149,24 @@ def test_her_agent_updates_on_relabelled_batches(key):
     assert np.isfinite(float(metrics["critic_loss"])) and float(metrics["bc_mask"]) == 0
     action, stored = agent.explore(state, jnp.ones(20), 1.0, key)  # plain DDPG exploration
     assert action.shape == (5,) and np.array_equal(action, stored)
+
+
+def test_actor_delay_trains_the_critic_alone_first(key):
+    """agent.actor_delay (critic burn-in): until that many env steps the actor and its target
+    keep their initial values while the critic learns; afterwards the actor learns too."""
+    cfg = dataclasses.replace(CFG, algo="residual",
+                              agent=dataclasses.replace(CFG.agent, actor_delay=440))
+    trainer = make_train(cfg, ToyEnv(), CONTROLLERS)  # periods of 400 env steps
+    learn = jax.jit(trainer.learn)
+    ts0 = jax.jit(trainer.init)(key)
+    ts1, _ = learn(ts0)
+    ts2, _ = learn(ts1)
+
+    def same(a, b):
+        return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+    assert int(ts1.agent.steps) > 0
+    assert same(ts1.agent.actor_params, ts0.agent.actor_params)
+    assert same(ts1.agent.target_actor_params, ts0.agent.target_actor_params)
+    assert not same(ts1.agent.critic_params, ts0.agent.critic_params)
+    assert not same(ts2.agent.actor_params, ts1.agent.actor_params)
