@@ -174,13 +174,15 @@ def import_run(cell: Cell, run_dir: Path) -> list[int]:
     The run's config must equal the cell's (same task, overrides and seeds) up to RUN_ONLY.
     Returns the seeds written. Raises ValueError when it does not match or has not finished.
     """
-    from ddpgwb_jax.config import resolve, to_dict
+    from ddpgwb_jax.config import from_dict, resolve, to_dict
 
     for name in ("config.json", "summary.json", "metrics.jsonl"):
         if not (run_dir / name).is_file():
             raise ValueError(f"{run_dir} holds no {name}: not a finished run")
-    saved = json.loads((run_dir / "config.json").read_text())
-    want = json.loads(json.dumps(to_dict(resolve(  # as saved: tuples become lists
+    # A setting added after the run was made takes its default, as it would on resume.
+    saved = json.loads(json.dumps(to_dict(from_dict(
+        json.loads((run_dir / "config.json").read_text())))))  # as saved: tuples become lists
+    want = json.loads(json.dumps(to_dict(resolve(
         [f"task={cell.task}", *cell.overrides, f"seed={saved['seed']}", f"seeds={saved['seeds']}"]))))
     diff = [k for k in want if k not in RUN_ONLY and want[k] != saved.get(k)]
     if diff:
