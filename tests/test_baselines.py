@@ -170,3 +170,24 @@ def test_actor_delay_trains_the_critic_alone_first(key):
     assert same(ts1.agent.target_actor_params, ts0.agent.target_actor_params)
     assert not same(ts1.agent.critic_params, ts0.agent.critic_params)
     assert not same(ts2.agent.actor_params, ts1.agent.actor_params)
+
+
+def test_residual_scale_scales_the_correction_not_the_noise(key):
+    """agent.residual_scale c: act = clip(b + c mu); explore stores r = clip(mu + noise / c) and
+    executes clip(b + c r), so the executed noise keeps its size."""
+    base = lambda obs: 0.3 * jnp.tanh(obs[:2])  # noqa: E731
+    cfg = AgentConfig(hidden=16, noise_std=0.1, residual_scale=0.25)
+    agent = make_agent(cfg, 3, 2, [base], algo="residual")
+    plain = make_agent(AgentConfig(hidden=16), 3, 2, [base], algo="ddpgfd")
+    params = plain.init(key).actor_params  # a non-zero network of the same shape
+    obs = jax.random.normal(jax.random.key(1), (64, 3))
+    mu = jax.vmap(lambda o: plain.act(params, o))(obs)
+    b = jax.vmap(base)(obs)
+    np.testing.assert_allclose(jax.vmap(lambda o: agent.act(params, o))(obs),
+                               np.clip(b + 0.25 * mu, -1, 1), atol=1e-6)
+    state = agent.init(key).replace(actor_params=params)
+    keys = jax.random.split(key, 64)
+    executed, stored = jax.vmap(agent.explore, in_axes=(None, 0, None, 0))(state, obs, 0.0, keys)
+    np.testing.assert_allclose(executed, np.clip(b + 0.25 * stored, -1, 1), atol=1e-6)
+    noise = np.asarray(executed - (b + 0.25 * mu))  # no clipping at these sizes
+    assert 0.07 < noise.std() < 0.13

@@ -11,9 +11,10 @@ Base actions at s and s' are recomputed from the replayed observations by the pu
 The baselines (SPEC §4) share the networks and losses:
 - `ddpgfd` (Nair et al. 2018): plain DDPG exploration and target; the Q-filtered BC term pulls
   mu(s) towards the demonstrated action, on demo transitions only (`update`'s `is_demo`).
-- `residual` (Johannink et al. 2019): the env executes clip(b(s) + mu(s) + noise); the critic
-  and actor learn the residual by plain DDPG; no bootstrap or BC from the base. The residual
-  network's output layer starts at zero, so training starts from the base controller.
+- `residual` (Johannink et al. 2019): the env executes clip(b(s) + c (mu(s) + noise / c)), c the
+  residual scale (`residual_scale`, 1 by default); the critic and actor learn the residual by
+  plain DDPG; no bootstrap or BC from the base. The residual network's output layer starts at
+  zero, so training starts from the base controller.
 """
 
 from typing import Callable, NamedTuple, Sequence
@@ -162,10 +163,10 @@ def make_agent(
                           jnp.int32(0))
 
     def act(actor_params, obs: jax.Array, frames: jax.Array | None = None) -> jax.Array:
-        """Noise-free policy (evaluation): mu(s), or clip(b(s) + mu(s)) for residual."""
+        """Noise-free policy (evaluation): mu(s), or clip(b(s) + scale mu(s)) for residual."""
         mu = pi(actor_params, policy_input(obs), frames)
         if algo == "residual":
-            return jnp.clip(controllers[0](obs) + mu, -1.0, 1.0)
+            return jnp.clip(controllers[0](obs) + cfg.residual_scale * mu, -1.0, 1.0)
         return mu
 
     def explore(state: AgentState, obs: jax.Array, epsilon: jax.Array, key: jax.Array,
@@ -173,9 +174,10 @@ def make_agent(
         """One observation [obs_dim] -> (env action, stored action), both [act_dim]."""
         key_mix, key_member, key_noise = jax.random.split(key, 3)
         noise = cfg.noise_std * jax.random.normal(key_noise, (act_dim,))
-        if algo == "residual":
-            residual = jnp.clip(pi(state.actor_params, obs, None) + noise, -1.0, 1.0)
-            return jnp.clip(controllers[0](obs) + residual, -1.0, 1.0), residual
+        if algo == "residual":  # the noise keeps its size in the executed action
+            scale = cfg.residual_scale
+            residual = jnp.clip(pi(state.actor_params, obs, None) + noise / scale, -1.0, 1.0)
+            return jnp.clip(controllers[0](obs) + scale * residual, -1.0, 1.0), residual
         if algo in ("ddpgfd", "her"):  # plain DDPG exploration
             action = jnp.clip(pi(state.actor_params, policy_input(obs), frames) + noise, -1, 1)
             return action, action
