@@ -184,14 +184,17 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
     unknown = [c for c in cameras if c not in names]
     if unknown:
         raise ValueError(f"unknown camera {unknown[0]!r}; the model has {names}")
-    fixed = int(mujoco.mjtCamLight.mjCAMLIGHT_FIXED)
-    moving = [c for c in cameras if model.cam_bodyid[names.index(c)] != 0
-              or int(model.cam_mode[names.index(c)]) != fixed]
+    def fixed(body_id, mode) -> bool:
+        """In the world body and in fixed mode: a camera or light that never moves."""
+        return body_id == 0 and int(mode) == int(mujoco.mjtCamLight.mjCAMLIGHT_FIXED)
+
+    moving = [c for c in cameras
+              if not fixed(model.cam_bodyid[names.index(c)], model.cam_mode[names.index(c)])]
     if moving:
         raise ValueError(f"camera {moving[0]!r} is not fixed in the world body")
     # MJX data holds no light poses, so every light must be fixed too
     moving = [i for i in range(model.nlight) if model.light_active[i]
-              and (model.light_bodyid[i] != 0 or int(model.light_mode[i]) != fixed)]
+              and not fixed(model.light_bodyid[i], model.light_mode[i])]
     if moving:
         raise ValueError(f"light {model.light(moving[0]).name!r} is not fixed in the world "
                          "body; the renderer supports fixed lights only")

@@ -179,11 +179,13 @@ def import_run(cell: Cell, run_dir: Path) -> list[int]:
     for name in ("config.json", "summary.json", "metrics.jsonl"):
         if not (run_dir / name).is_file():
             raise ValueError(f"{run_dir} holds no {name}: not a finished run")
+    def as_saved(cfg) -> dict:  # tuples become lists, as in config.json
+        return json.loads(json.dumps(to_dict(cfg)))
+
     # A setting added after the run was made takes its default, as it would on resume.
-    saved = json.loads(json.dumps(to_dict(from_dict(
-        json.loads((run_dir / "config.json").read_text())))))  # as saved: tuples become lists
-    want = json.loads(json.dumps(to_dict(resolve(
-        [f"task={cell.task}", *cell.overrides, f"seed={saved['seed']}", f"seeds={saved['seeds']}"]))))
+    saved = as_saved(from_dict(json.loads((run_dir / "config.json").read_text())))
+    want = as_saved(resolve(
+        [f"task={cell.task}", *cell.overrides, f"seed={saved['seed']}", f"seeds={saved['seeds']}"]))
     diff = [k for k in want if k not in RUN_ONLY and want[k] != saved.get(k)]
     if diff:
         raise ValueError(f"{run_dir} differs from {cell.experiment}/{cell.task}/{cell.method} in "
