@@ -1,6 +1,7 @@
 """Gradient updates/s of the DDPGwB update, and the split of a training period's time.
 
   python benchmarks/train_speed.py --seeds 1,8,32,64            # updates/s, seeds vmapped
+  python benchmarks/train_speed.py --seeds 64 --unroll 1,4       # the update scan unrolled
   python benchmarks/train_speed.py --split --task stacking --seeds 5
 
 Updates: each seed owns a replay buffer of random transitions; one compiled program runs
@@ -51,7 +52,7 @@ def timed(fn, *args, repeats: int = 2):
     return best, compile_s
 
 
-def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000) -> dict:
+def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unroll: int = 1) -> dict:
     cfg = AgentConfig()
     env = make_env("stacking")  # the agent of a default stacking run (its inputs included)
     agent = agent_for(resolve([]), env, [make_controller("stacking")])
@@ -74,12 +75,14 @@ def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000) -> di
             agent_state, metrics = agent.update(agent_state, buffer.sample(replay, k))
             return (agent_state, key), metrics["critic_loss"]
 
-        (agent_state, _), losses = jax.lax.scan(body, (agent_state, key), None, length=num_updates)
+        (agent_state, _), losses = jax.lax.scan(body, (agent_state, key), None, length=num_updates,
+                                                unroll=unroll)
         return agent_state, losses[-1]
 
     state = jax.jit(jax.vmap(setup))(seed_keys(dataclasses.replace(resolve([]), seeds=num_seeds)))
     seconds, compile_s = timed(jax.jit(jax.vmap(run)), *state)
-    return {"seeds": num_seeds, "updates_per_seed": num_updates, "seconds": round(seconds, 3),
+    return {"seeds": num_seeds, "updates_per_seed": num_updates, "unroll": unroll,
+            "seconds": round(seconds, 3),
             "compile_s": round(compile_s, 1),
             "updates_per_s": round(num_seeds * num_updates / seconds)}
 
@@ -116,6 +119,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="1,8,32,64")
     parser.add_argument("--updates", type=int, default=2000)
+    parser.add_argument("--unroll", default="1",
+                        help="comma-separated unroll factors of the update scan to compare")
     parser.add_argument("--split", action="store_true", help="time one period's parts instead")
     parser.add_argument("--task", default="stacking")
     parser.add_argument("--out", default=str(ROOT / "results" / "train_speed.json"))
@@ -138,13 +143,14 @@ def main() -> None:
                   f"{r['overlapped_period_s']} | {r['env_steps_per_s']:,} | "
                   f"{r['updates_per_s']:,} |", flush=True)
     else:
-        print("| seeds | updates/seed | s | updates/s (all seeds) |\n|---|---|---|---|")
+        print("| seeds | unroll | updates/seed | s | updates/s (all seeds) |\n|---|---|---|---|---|")
         rows = []
         for s in seeds:
-            r = update_rate(s, args.updates)
-            rows.append(r)
-            print(f"| {s} | {r['updates_per_seed']} | {r['seconds']} | {r['updates_per_s']:,} |",
-                  flush=True)
+            for u in (int(x) for x in args.unroll.split(",")):
+                r = update_rate(s, args.updates, unroll=u)
+                rows.append(r)
+                print(f"| {s} | {u} | {r['updates_per_seed']} | {r['seconds']} | "
+                      f"{r['updates_per_s']:,} |", flush=True)
         entry["updates"] = rows
     path.write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {path}")
