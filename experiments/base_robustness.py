@@ -5,7 +5,9 @@
 With probability p per step the executed action is not the controller's but (a) uniform in
 (-1, 1)^5, or (b) the controller's with the gripper commanded fully open. This is what Mixed
 Q-control does to the base controller whenever the critic prefers an untrained actor's action,
-so it bounds how much an early, poor critic can cost the training episodes. Writes
+so it bounds how much an early, poor critic can cost the training episodes. (c) A constant
+offset r along one action axis (x, y or z) added to every step's action, then clipped: what a
+residual policy that has settled on a steady correction does to the controller. Writes
 results/base_robustness_<task>.json and prints a table: success rate and mean steps of the
 successful episodes, for the step limit of the task (100) and a longer one.
 """
@@ -33,14 +35,14 @@ from ddpgwb_jax.evaluation import evaluate, summarize  # noqa: E402
 
 
 def make_rollout(task: str, max_length: int, episodes: int):
-    """(key, p, open_only, step_limit) -> EvalMetrics of `episodes` perturbed episodes."""
+    """(key, p, open_only, step_limit, offset) -> EvalMetrics of `episodes` perturbed episodes."""
     env = make_env(task, EnvConfig(episode_length=max_length))
     policy = make_controller(task)
 
-    def rollout(key, p, open_only, step_limit):
+    def rollout(key, p, open_only, step_limit, offset):
         def perturbed(obs, k):
             k_mix, k_action = jax.random.split(k)
-            action = policy(obs)
+            action = jnp.clip(policy(obs) + offset, -1.0, 1.0)
             other = jnp.where(open_only, action.at[4].set(1.0),
                               jax.random.uniform(k_action, (5,), minval=-1.0, maxval=1.0))
             return jnp.where(jax.random.uniform(k_mix) < p, other, action)
@@ -49,7 +51,7 @@ def make_rollout(task: str, max_length: int, episodes: int):
         return evaluate(perturbed, env, key_reset, episodes, step_limit=step_limit,
                         policy_key=key_policy)
 
-    return jax.jit(rollout)  # p, open_only and the step limit are traced: one compile
+    return jax.jit(rollout)  # p, open_only, the step limit and the offset are traced: one compile
 
 
 def main() -> int:
@@ -58,23 +60,34 @@ def main() -> int:
     p.add_argument("--episodes", type=int, default=128)
     p.add_argument("--probs", default="0,0.02,0.05,0.1,0.2")
     p.add_argument("--lengths", default="100,200", help="step limits to try")
+    p.add_argument("--offsets", default="0.02,0.05,0.1",
+                   help="constant offsets r added along x, y and z in turn (step limit: the first)")
     p.add_argument("--out", default="")
     args = p.parse_args()
     probs = [float(x) for x in args.probs.split(",")]
     lengths = [int(x) for x in args.lengths.split(",")]
+    offsets = [float(x) for x in args.offsets.split(",")] if args.offsets else []
     rollout = make_rollout(args.task, max(lengths), args.episodes)
     rows = []
-    print("| perturbation | p | step limit | success | mean steps (successes) |")
+    print("| perturbation | p or r | step limit | success | mean steps (successes) |")
     print("|---|---|---|---|---|")
+
+    def row(kind, size, length, p=0.0, open_only=False, offset=jnp.zeros(5)):
+        res = summarize(rollout(jax.random.key(0), p, open_only, length, offset))
+        rows.append({"perturbation": kind, ("r" if kind.startswith("offset") else "p"): size,
+                     "episode_length": length, "success_rate": res["success_rate"],
+                     "mean_steps": res["mean_steps"]})
+        print(f"| {kind} | {size} | {length} | {100 * res['success_rate']:.1f}% | "
+              f"{res['mean_steps']:.1f} |", flush=True)
+
     for length in lengths:
         for open_only in (False, True):
             for prob in probs:
-                res = summarize(rollout(jax.random.key(0), prob, open_only, length))
                 kind = "gripper opened" if open_only else "uniform random action"
-                rows.append({"perturbation": kind, "p": prob, "episode_length": length,
-                             "success_rate": res["success_rate"], "mean_steps": res["mean_steps"]})
-                print(f"| {kind} | {prob} | {length} | {100 * res['success_rate']:.1f}% | "
-                      f"{res['mean_steps']:.1f} |", flush=True)
+                row(kind, prob, length, p=prob, open_only=open_only)
+    for axis, name in enumerate("xyz"):
+        for r in offsets:
+            row(f"offset along {name}", r, lengths[0], offset=jnp.zeros(5).at[axis].set(r))
     doc = {"card": card(), "date": datetime.date.today().isoformat(),
            "command": "python experiments/base_robustness.py " + " ".join(sys.argv[1:]),
            "task": args.task, "episodes": args.episodes, "rows": rows}
