@@ -143,7 +143,8 @@ def main() -> None:
                   f"{r['overlapped_period_s']} | {r['env_steps_per_s']:,} | "
                   f"{r['updates_per_s']:,} |", flush=True)
     else:
-        print("| seeds | unroll | updates/seed | s | updates/s (all seeds) |\n|---|---|---|---|---|")
+        print("| seeds | unroll | updates/seed | s | updates/s (all seeds) |")
+        print("|---|---|---|---|---|")
         rows = []
         for s in seeds:
             for u in (int(x) for x in args.unroll.split(",")):

@@ -16,6 +16,7 @@ once, each for as many periods as its episodes need, so no test step runs on its
 Every function is for one seed: the caller vmaps over seeds, and nothing reduces across them.
 """
 
+import dataclasses
 from typing import Callable, NamedTuple, Sequence
 
 import jax
@@ -32,6 +33,9 @@ from ddpgwb_jax.evaluation import Tally, evaluate
 from ddpgwb_jax.frame_buffer import make_frame_buffer
 from ddpgwb_jax.render import make_renderer, render_from_qpos
 from ddpgwb_jax.types import Transition
+
+# What a critic burn-in (agent.actor_delay) holds still
+ACTOR_FIELDS = ("actor_params", "target_actor_params", "actor_opt_state")
 
 
 class PeriodStats(NamedTuple):
@@ -307,13 +311,17 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
                                  demo.buffer.sample(demos, key_demo),
                                  agent_buffer.sample(replay, key_sample))
             new_state, metrics = agent.update(agent_state, batch, demo.is_demo)
-        if a.actor_delay:  # critic burn-in: the actor and its target stay as they were
-            keep = lambda n, o: jnp.where(actor_on, n, o)  # noqa: E731
-            new_state = new_state.replace(**{
-                f: jax.tree.map(keep, getattr(new_state, f), getattr(agent_state, f))
-                for f in ("actor_params", "target_actor_params", "actor_opt_state")})
         ok = i < active  # the warm-up ramp: skipped steps leave the agent unchanged
-        agent_state = jax.tree.map(lambda n, o: jnp.where(ok, n, o), new_state, agent_state)
+        # critic burn-in: until actor_on, the actor and its target stay as they were
+        actor_ok = ok & actor_on if a.actor_delay else ok
+
+        def kept(name):
+            mask = actor_ok if name in ACTOR_FIELDS else ok
+            return jax.tree.map(lambda n, o: jnp.where(mask, n, o), getattr(new_state, name),
+                                getattr(agent_state, name))
+
+        agent_state = new_state.replace(**{f.name: kept(f.name)
+                                           for f in dataclasses.fields(new_state)})
         return (agent_state, replay, demos, key, active, actor_on), (metrics, ok)
 
     def iteration(ts: TrainState, _):

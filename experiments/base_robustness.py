@@ -72,22 +72,24 @@ def main() -> int:
     print("| perturbation | p or r | step limit | success | mean steps (successes) |")
     print("|---|---|---|---|---|")
 
-    def row(kind, size, length, p=0.0, open_only=False, offset=jnp.zeros(5)):
+    def row(kind, length, p=0.0, open_only=False, r=0.0, axis=0):
+        """One perturbation: replaced steps (p, open_only) or an offset r on one axis."""
+        offset = jnp.zeros(5).at[axis].set(r)
         res = summarize(rollout(jax.random.key(0), p, open_only, length, offset))
-        rows.append({"perturbation": kind, ("r" if kind.startswith("offset") else "p"): size,
-                     "episode_length": length, "success_rate": res["success_rate"],
-                     "mean_steps": res["mean_steps"]})
-        print(f"| {kind} | {size} | {length} | {100 * res['success_rate']:.1f}% | "
+        size = {"r": r} if r else {"p": p}
+        rows.append({"perturbation": kind, **size, "episode_length": length,
+                     "success_rate": res["success_rate"], "mean_steps": res["mean_steps"]})
+        print(f"| {kind} | {r or p} | {length} | {100 * res['success_rate']:.1f}% | "
               f"{res['mean_steps']:.1f} |", flush=True)
 
     for length in lengths:
         for open_only in (False, True):
             for prob in probs:
                 kind = "gripper opened" if open_only else "uniform random action"
-                row(kind, prob, length, p=prob, open_only=open_only)
+                row(kind, length, p=prob, open_only=open_only)
     for axis, name in enumerate("xyz"):
         for r in offsets:
-            row(f"offset along {name}", r, lengths[0], offset=jnp.zeros(5).at[axis].set(r))
+            row(f"offset along {name}", lengths[0], r=r, axis=axis)
     doc = {"card": card(), "date": datetime.date.today().isoformat(),
            "command": "python experiments/base_robustness.py " + " ".join(sys.argv[1:]),
            "task": args.task, "episodes": args.episodes, "rows": rows}
