@@ -7,9 +7,12 @@ With probability p per step the executed action is not the controller's but (a) 
 Q-control does to the base controller whenever the critic prefers an untrained actor's action,
 so it bounds how much an early, poor critic can cost the training episodes. (c) A constant
 offset r along one action axis (x, y or z) added to every step's action, then clipped: what a
-residual policy that has settled on a steady correction does to the controller. Writes
+residual policy that has settled on a steady correction does to the controller. (d) Gaussian
+noise of standard deviation sigma added to every step's action, then clipped: the executed
+action of Mixed Q-control while epsilon is near 1 (the paper's exploration noise is 0.1). Writes
 results/base_robustness_<task>.json and prints a table: success rate and mean steps of the
-successful episodes, for the step limit of the task (100) and a longer one.
+successful episodes and misbehaviour rate (a cup tipped), for the step limit of the task (100)
+and a longer one.
 """
 
 import argparse
@@ -35,14 +38,16 @@ from ddpgwb_jax.evaluation import evaluate, summarize  # noqa: E402
 
 
 def make_rollout(task: str, max_length: int, episodes: int):
-    """(key, p, open_only, step_limit, offset) -> EvalMetrics of `episodes` perturbed episodes."""
+    """(key, p, open_only, step_limit, offset, sigma) -> EvalMetrics of `episodes` episodes."""
     env = make_env(task, EnvConfig(episode_length=max_length))
     policy = make_controller(task)
 
-    def rollout(key, p, open_only, step_limit, offset):
+    def rollout(key, p, open_only, step_limit, offset, sigma):
         def perturbed(obs, k):
             k_mix, k_action = jax.random.split(k)
-            action = jnp.clip(policy(obs) + offset, -1.0, 1.0)
+            # Its own stream, so the rows without noise draw exactly what they did before.
+            noise = sigma * jax.random.normal(jax.random.fold_in(k, 1), (5,))
+            action = jnp.clip(policy(obs) + offset + noise, -1.0, 1.0)
             other = jnp.where(open_only, action.at[4].set(1.0),
                               jax.random.uniform(k_action, (5,), minval=-1.0, maxval=1.0))
             return jnp.where(jax.random.uniform(k_mix) < p, other, action)
@@ -51,7 +56,7 @@ def make_rollout(task: str, max_length: int, episodes: int):
         return evaluate(perturbed, env, key_reset, episodes, step_limit=step_limit,
                         policy_key=key_policy)
 
-    return jax.jit(rollout)  # p, open_only, the step limit and the offset are traced: one compile
+    return jax.jit(rollout)  # every perturbation argument is traced: one compile
 
 
 def main() -> int:
@@ -62,25 +67,30 @@ def main() -> int:
     p.add_argument("--lengths", default="100,200", help="step limits to try")
     p.add_argument("--offsets", default="0.02,0.05,0.1",
                    help="constant offsets r added along x, y and z in turn (step limit: the first)")
+    p.add_argument("--noise", default="0.05,0.1,0.2",
+                   help="Gaussian noise std added to every action, at every step limit")
     p.add_argument("--out", default="")
     args = p.parse_args()
     probs = [float(x) for x in args.probs.split(",")]
     lengths = [int(x) for x in args.lengths.split(",")]
     offsets = [float(x) for x in args.offsets.split(",")] if args.offsets else []
+    sigmas = [float(x) for x in args.noise.split(",")] if args.noise else []
     rollout = make_rollout(args.task, max(lengths), args.episodes)
     rows = []
-    print("| perturbation | p or r | step limit | success | mean steps (successes) |")
-    print("|---|---|---|---|---|")
+    print("| perturbation | p, r or sigma | step limit | success | mean steps (successes) "
+          "| misbehaviour |")
+    print("|---|---|---|---|---|---|")
 
-    def row(kind, length, p=0.0, open_only=False, r=0.0, axis=0):
-        """One perturbation: replaced steps (p, open_only) or an offset r on one axis."""
+    def row(kind, length, p=0.0, open_only=False, r=0.0, axis=0, sigma=0.0):
+        """One perturbation: replaced steps (p, open_only), an offset r on one axis, or noise."""
         offset = jnp.zeros(5).at[axis].set(r)
-        res = summarize(rollout(jax.random.key(0), p, open_only, length, offset))
-        size = {"r": r} if r else {"p": p}
+        res = summarize(rollout(jax.random.key(0), p, open_only, length, offset, sigma))
+        size = {"r": r} if r else {"sigma": sigma} if sigma else {"p": p}
         rows.append({"perturbation": kind, **size, "episode_length": length,
-                     "success_rate": res["success_rate"], "mean_steps": res["mean_steps"]})
-        print(f"| {kind} | {r or p} | {length} | {100 * res['success_rate']:.1f}% | "
-              f"{res['mean_steps']:.1f} |", flush=True)
+                     "success_rate": res["success_rate"], "mean_steps": res["mean_steps"],
+                     "misbehaviour_rate": res["misbehaviour_rate"]})
+        print(f"| {kind} | {r or sigma or p} | {length} | {100 * res['success_rate']:.1f}% | "
+              f"{res['mean_steps']:.1f} | {100 * res['misbehaviour_rate']:.1f}% |", flush=True)
 
     for length in lengths:
         for open_only in (False, True):
@@ -90,6 +100,9 @@ def main() -> int:
     for axis, name in enumerate("xyz"):
         for r in offsets:
             row(f"offset along {name}", lengths[0], r=r, axis=axis)
+    for length in lengths:
+        for sigma in sigmas:
+            row("gaussian noise", length, sigma=sigma)
     doc = {"card": card(), "date": datetime.date.today().isoformat(),
            "command": "python experiments/base_robustness.py " + " ".join(sys.argv[1:]),
            "task": args.task, "episodes": args.episodes, "rows": rows}
