@@ -10,6 +10,7 @@ fit in 80 GB (10^9 bytes) of card memory, ignoring the networks and the envs (sm
 import argparse
 import datetime
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -54,7 +55,7 @@ def main() -> None:
             print(f"| {task} | {obs} | {per:,.0f} | {frames:,.0f} | {int(CARD_BYTES // per):,} |")
     if args.out:
         doc = {"date": datetime.date.today().isoformat(),
-               "command": "python benchmarks/buffer_memory.py " + " ".join(sys.argv[1:]),
+               "command": "python benchmarks/buffer_memory.py " + shlex.join(sys.argv[1:]),
                "image_size": args.image_size, "views": 2, "rows": rows}
         Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
 

@@ -18,6 +18,7 @@ and a longer one.
 import argparse
 import datetime
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -104,7 +105,7 @@ def main() -> int:
         for sigma in sigmas:
             row("gaussian noise", length, sigma=sigma)
     doc = {"card": card(), "date": datetime.date.today().isoformat(),
-           "command": "python experiments/base_robustness.py " + " ".join(sys.argv[1:]),
+           "command": "python experiments/base_robustness.py " + shlex.join(sys.argv[1:]),
            "task": args.task, "episodes": args.episodes, "rows": rows}
     out = Path(args.out) if args.out else ROOT / "results" / f"base_robustness_{args.task}.json"
     out.write_text(json.dumps(doc, indent=1) + "\n")

@@ -15,6 +15,7 @@ Writes results/bc_probe_<task>.json and prints a table of test success per round
 import argparse
 import datetime
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -149,7 +150,7 @@ def main() -> int:
     out.write_text(json.dumps({
         "task": args.task, "card": card(),
         "date": datetime.date.today().isoformat(),
-        "command": "python experiments/bc_probe.py " + " ".join(sys.argv[1:]),
+        "command": "python experiments/bc_probe.py " + shlex.join(sys.argv[1:]),
         "episodes": n, "steps_per_round": args.steps, "mix": args.mix, "noise": args.noise,
         "rows": rows}, indent=1) + "\n")
     print("\n| input | " + " | ".join(f"round {r}" for r in range(args.rounds + 1)) + " |")
