@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from ddpgwb_jax.agent.ddpgwb import Agent, AgentState, make_agent
+from ddpgwb_jax.agent.ddpgwb import ACTOR_FIELDS, Agent, AgentState, make_agent
 from ddpgwb_jax.buffer import ReplayState, make_buffer
 from ddpgwb_jax import her
 from ddpgwb_jax.config import TrainConfig
@@ -33,9 +33,6 @@ from ddpgwb_jax.evaluation import Tally, evaluate
 from ddpgwb_jax.frame_buffer import make_frame_buffer
 from ddpgwb_jax.render import make_renderer, render_from_qpos
 from ddpgwb_jax.types import Transition
-
-# What a critic burn-in (agent.actor_delay) holds still
-ACTOR_FIELDS = ("actor_params", "target_actor_params", "actor_opt_state")
 
 
 class PeriodStats(NamedTuple):

@@ -43,6 +43,10 @@ class AgentState:
     steps: jax.Array  # [] int32 gradient steps taken
 
 
+# The fields of AgentState that belong to the actor (what a critic burn-in holds still)
+ACTOR_FIELDS = ("actor_params", "target_actor_params", "actor_opt_state")
+
+
 class Agent(NamedTuple):
     """The agent's pure functions (bound to one config and set of base controllers)."""
 
