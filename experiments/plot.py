@@ -20,6 +20,8 @@ from common import ROOT, TASKS  # noqa: E402
 
 FIGURES = ROOT / "docs" / "figures"
 TASK_TITLES = {"stacking": "stacking", "block_cup": "block-cup", "cup_cup": "cup-cup"}
+METHOD_COLORS = {"her": "tab:blue", "ddpgfd": "tab:orange", "residual": "tab:green",
+                 "ddpgwb": "tab:red"}
 METHOD_TITLES = {"her": "HER", "ddpgfd": "DDPG w/BC + Demo", "residual": "Residual RL",
                  "base": "Base controller", "ddpgwb": "DDPGwB"}
 # SPEC §6 (their PyBullet tasks): test and training success, %
@@ -150,7 +152,7 @@ def learning_curves_png(path: Path) -> None:
         for i, key in enumerate(("eval_success", "train_success")):
             ax = axes[i, j]
             for m in ("her", "ddpgfd", "residual", "ddpgwb"):
-                _band(ax, load("table1", t, m), key, METHOD_TITLES[m])
+                _band(ax, load("table1", t, m), key, METHOD_TITLES[m], color=METHOD_COLORS[m])
             if base:
                 ax.axhline(base[0]["test"]["test_success"] * 100, ls="--", c="k",
                            label="Base controller")
@@ -158,8 +160,14 @@ def learning_curves_png(path: Path) -> None:
             ax.set_xlabel("env steps")
             ax.set_ylabel("success %")
             ax.set_ylim(0, 100)
-    if axes[0, 0].get_legend_handles_labels()[0]:
-        axes[0, 0].legend(fontsize=8)
+    # one legend for the figure: a method keeps its colour in every panel, and a panel may lack
+    # methods whose cells are not run yet
+    legend = {}
+    for ax in axes.flat:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, handle)
+    if legend:
+        axes[0, 0].legend(legend.values(), legend.keys(), fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
