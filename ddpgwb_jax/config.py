@@ -13,7 +13,7 @@ from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES
 ALGOS = ("ddpgwb", "ddpgfd", "residual", "her")
 OBS_KINDS = ("state", "image")
 OVERLAP = ("auto", "on", "off")
-PRESETS = ("fast", "paper", "quick")
+PRESETS = ("fast", "wide", "paper", "quick")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,7 +51,7 @@ class TrainConfig:
 
     task: str = "stacking"  # stacking, block_cup or cup_cup
     algo: str = "ddpgwb"  # ddpgwb, ddpgfd (DDPG w/ BC + Demo), residual (Residual RL) or her
-    preset: str = "fast"  # fast (many envs per seed), paper (one env, the paper's schedule), quick
+    preset: str = "fast"  # fast (30 envs per seed), wide (200, GPU), paper (one env), quick (CPU)
     seeds: int = 1  # independent seeds, vmapped in one program; seed i uses seed + i
     seed: int = 0  # first seed
     total_steps: int = 200_000  # env steps per seed (rounded up to whole evaluation periods)
@@ -108,6 +108,11 @@ class TrainConfig:
 
 _PRESETS = {
     "fast": {},
+    # A GPU's preset: 200 envs per seed, stepped once before each phase of 200 updates (the same
+    # update-to-data ratio and 3,000-step periods); on an H100 it trained stacking to a higher
+    # test success than `fast` in half its training time (README, results/ddpgwb_stacking_ne200/).
+    # A CPU stalls on batches this wide.
+    "wide": {"num_envs": 200, "collect_steps": 1},
     # SPEC §3: one env; after every 100 steps (one episode's worth) as many gradient steps.
     "paper": {"num_envs": 1, "collect_steps": 100},
     # A few minutes on a 2-core CPU: a short run that shows the whole pipeline.

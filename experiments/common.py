@@ -15,6 +15,7 @@ shorter GPU sessions:
 import dataclasses
 import datetime
 import json
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -100,7 +101,8 @@ def git_revision() -> str:
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
                                cwd=ROOT, capture_output=True, text=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+        # a copy of the tree without its .git (e.g. shipped to another machine) can be told
+        return os.environ.get("DDPGWB_GIT_REVISION", "unknown")
     return rev + ("-dirty" if dirty else "")
 
 

@@ -102,3 +102,14 @@ def test_import_evaluation(tmp_path, monkeypatch):
         common.import_evaluation(cell, path)
     with pytest.raises(ValueError, match="holds no stacking / base0 result"):
         common.import_evaluation(common.Cell("e", "stacking", "b0", controller="base0"), path)
+
+
+def test_git_revision_of_a_tree_without_git_comes_from_the_environment(monkeypatch):
+    def no_git(*args, **kwargs):
+        raise OSError("no git here")
+
+    monkeypatch.setattr(common.subprocess, "run", no_git)
+    monkeypatch.delenv("DDPGWB_GIT_REVISION", raising=False)
+    assert common.git_revision() == "unknown"
+    monkeypatch.setenv("DDPGWB_GIT_REVISION", "abc123")
+    assert common.git_revision() == "abc123"

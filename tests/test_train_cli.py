@@ -29,6 +29,9 @@ def test_derived_sizes_follow_the_paper_schedule():
     assert fast.updates_per_iter == fast.steps_per_iter == 120  # one update per env step
     # a period is exactly 30 episodes' worth of steps, and as many collect steps as an episode
     assert fast.steps_per_eval == 3000 and fast.iters_per_eval * fast.collect_steps == 100
+    wide = resolve(["preset=wide"])
+    assert wide.updates_per_iter == wide.steps_per_iter == 200
+    assert wide.steps_per_eval == 3000 and wide.num_evals == 67
 
 
 @pytest.mark.parametrize(
@@ -39,7 +42,7 @@ def test_derived_sizes_follow_the_paper_schedule():
         (["seeds=five"], "bad value 'five' for seeds: expected int"),
         (["agent.mixed_q=maybe"], "bad value 'maybe' for agent.mixed_q: expected true or false"),
         (["task=pouring"], "unknown task 'pouring'; valid tasks: stacking, block_cup, cup_cup"),
-        (["preset=huge"], "unknown preset 'huge'; valid presets: fast, paper, quick"),
+        (["preset=huge"], "unknown preset 'huge'; valid presets: fast, wide, paper, quick"),
         (["agent.controllers=[base0,base9]"], "unknown controller 'base9'; valid controllers"),
         (["seeds=0"], "seeds must be a positive integer"),
         (["test_episodes=150"], "must be a multiple of eval_episodes"),
