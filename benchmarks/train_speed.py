@@ -2,6 +2,7 @@
 
   python benchmarks/train_speed.py --seeds 1,8,32,64            # updates/s, seeds vmapped
   python benchmarks/train_speed.py --seeds 64 --unroll 1,4       # the update scan unrolled
+  python benchmarks/train_speed.py --seeds 64 --precision default,bfloat16   # matmul precision
   python benchmarks/train_speed.py --split --task stacking --seeds 5
 
 Updates: each seed owns a replay buffer of random transitions; one compiled program runs
@@ -52,7 +53,11 @@ def timed(fn, *args, repeats: int = 2):
     return best, compile_s
 
 
-def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unroll: int = 1) -> dict:
+def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unroll: int = 1,
+                precision: str = "default") -> dict:
+    """Updates/s over `num_seeds` vmapped seeds; `precision` is the float32 matmul precision the
+    programs are traced with (`jax.default_matmul_precision`; "default": the backend's, TF32 on
+    recent NVIDIA cards)."""
     cfg = AgentConfig()
     env = make_env("stacking")  # the agent of a default stacking run (its inputs included)
     agent = agent_for(resolve([]), env, [make_controller("stacking")])
@@ -80,8 +85,10 @@ def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unrol
         return agent_state, losses[-1]
 
     state = jax.jit(jax.vmap(setup))(seed_keys(dataclasses.replace(resolve([]), seeds=num_seeds)))
-    seconds, compile_s = timed(jax.jit(jax.vmap(run)), *state)
+    with jax.default_matmul_precision(None if precision == "default" else precision):
+        seconds, compile_s = timed(jax.jit(jax.vmap(run)), *state)
     return {"seeds": num_seeds, "updates_per_seed": num_updates, "unroll": unroll,
+            "precision": precision,
             "seconds": round(seconds, 3),
             "compile_s": round(compile_s, 1),
             "updates_per_s": round(num_seeds * num_updates / seconds)}
@@ -121,6 +128,9 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=2000)
     parser.add_argument("--unroll", default="1",
                         help="comma-separated unroll factors of the update scan to compare")
+    parser.add_argument("--precision", default="default",
+                        help="comma-separated float32 matmul precisions to compare: default, "
+                             "float32, tensorfloat32, bfloat16")
     parser.add_argument("--split", action="store_true", help="time one period's parts instead")
     parser.add_argument("--task", default="stacking")
     parser.add_argument("--out", default=str(ROOT / "results" / "train_speed.json"))
@@ -143,15 +153,16 @@ def main() -> None:
                   f"{r['overlapped_period_s']} | {r['env_steps_per_s']:,} | "
                   f"{r['updates_per_s']:,} |", flush=True)
     else:
-        print("| seeds | unroll | updates/seed | s | updates/s (all seeds) |")
-        print("|---|---|---|---|---|")
+        print("| seeds | unroll | precision | updates/seed | s | updates/s (all seeds) |")
+        print("|---|---|---|---|---|---|")
         rows = []
         for s in seeds:
             for u in (int(x) for x in args.unroll.split(",")):
-                r = update_rate(s, args.updates, unroll=u)
-                rows.append(r)
-                print(f"| {s} | {u} | {r['updates_per_seed']} | {r['seconds']} | "
-                      f"{r['updates_per_s']:,} |", flush=True)
+                for p in args.precision.split(","):
+                    r = update_rate(s, args.updates, unroll=u, precision=p)
+                    rows.append(r)
+                    print(f"| {s} | {u} | {p} | {r['updates_per_seed']} | {r['seconds']} | "
+                          f"{r['updates_per_s']:,} |", flush=True)
         entry["updates"] = rows
     path.write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {path}")
