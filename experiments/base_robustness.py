@@ -12,7 +12,8 @@ noise of standard deviation sigma added to every step's action, then clipped: th
 action of Mixed Q-control while epsilon is near 1 (the paper's exploration noise is 0.1). Writes
 results/base_robustness_<task>.json and prints a table: success rate and mean steps of the
 successful episodes and misbehaviour rate (a cup tipped), for the step limit of the task (100)
-and a longer one.
+and a longer one. `--variants` repeats the noise rows for controllers whose template numbers
+differ from the task's default ones (e.g. `--variants 'release_tol=0.01;align_tol=0.02'`).
 """
 
 import argparse
@@ -31,7 +32,7 @@ _xla.configure()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from ddpgwb_jax.controllers import make_controller  # noqa: E402
+from ddpgwb_jax.controllers import CONTROLLERS, TemplateParams, template_action  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
@@ -39,11 +40,14 @@ from ddpgwb_jax.evaluation import evaluate, summarize  # noqa: E402
 
 
 def make_rollout(task: str, max_length: int, episodes: int):
-    """(key, p, open_only, step_limit, offset, sigma) -> EvalMetrics of `episodes` episodes."""
+    """(key, p, open_only, step_limit, offset, sigma, params) -> EvalMetrics of `episodes`
+    episodes of the template controller with numbers `params`."""
     env = make_env(task, EnvConfig(episode_length=max_length))
-    policy = make_controller(task)
 
-    def rollout(key, p, open_only, step_limit, offset, sigma):
+    def rollout(key, p, open_only, step_limit, offset, sigma, params):
+        def policy(obs):
+            return template_action(obs, params)
+
         def perturbed(obs, k):
             k_mix, k_action = jax.random.split(k)
             # Its own stream, so the rows without noise draw exactly what they did before.
@@ -57,7 +61,22 @@ def make_rollout(task: str, max_length: int, episodes: int):
         return evaluate(perturbed, env, key_reset, episodes, step_limit=step_limit,
                         policy_key=key_policy)
 
-    return jax.jit(rollout)  # every perturbation argument is traced: one compile
+    return jax.jit(rollout)  # every perturbation and controller number is traced: one compile
+
+
+def parse_variant(text: str, default: TemplateParams) -> tuple[dict, TemplateParams]:
+    """'release_tol=0.01,align_tol=0.02' -> (the overrides, the controller's numbers)."""
+    overrides = {}
+    for item in filter(None, text.split(",")):
+        key, sep, value = item.partition("=")
+        if not sep or key not in TemplateParams._fields:
+            raise ValueError(f"bad controller override {item!r}; expected key=number with key in "
+                             f"{', '.join(TemplateParams._fields)}")
+        try:
+            overrides[key] = float(value)
+        except ValueError:
+            raise ValueError(f"bad value {value!r} for {key}: expected a number") from None
+    return overrides, default._replace(**overrides)
 
 
 def main() -> int:
@@ -70,8 +89,17 @@ def main() -> int:
                    help="constant offsets r added along x, y and z in turn (step limit: the first)")
     p.add_argument("--noise", default="0.05,0.1,0.2",
                    help="Gaussian noise std added to every action, at every step limit")
+    p.add_argument("--variants", default="",
+                   help="';'-separated controller variants (key=number,...) for the noise rows")
     p.add_argument("--out", default="")
     args = p.parse_args()
+    default = CONTROLLERS[args.task]["default"] if args.task in CONTROLLERS else None
+    if default is None:
+        p.error(f"unknown task {args.task!r}; valid tasks: {', '.join(CONTROLLERS)}")
+    try:
+        variants = [parse_variant(v, default) for v in args.variants.split(";") if v]
+    except ValueError as e:
+        p.error(str(e))
     probs = [float(x) for x in args.probs.split(",")]
     lengths = [int(x) for x in args.lengths.split(",")]
     offsets = [float(x) for x in args.offsets.split(",")] if args.offsets else []
@@ -82,15 +110,20 @@ def main() -> int:
           "| misbehaviour |")
     print("|---|---|---|---|---|---|")
 
-    def row(kind, length, p=0.0, open_only=False, r=0.0, axis=0, sigma=0.0):
-        """One perturbation: replaced steps (p, open_only), an offset r on one axis, or noise."""
+    def row(kind, length, p=0.0, open_only=False, r=0.0, axis=0, sigma=0.0, variant=None):
+        """One perturbation: replaced steps (p, open_only), an offset r on one axis, or noise;
+        of the default controller or of a variant (overrides, numbers)."""
         offset = jnp.zeros(5).at[axis].set(r)
-        res = summarize(rollout(jax.random.key(0), p, open_only, length, offset, sigma))
+        overrides, params = variant or ({}, default)
+        params = TemplateParams(*(jnp.float32(x) for x in params))
+        res = summarize(rollout(jax.random.key(0), p, open_only, length, offset, sigma, params))
         size = {"r": r} if r else {"sigma": sigma} if sigma else {"p": p}
         rows.append({"perturbation": kind, **size, "episode_length": length,
+                     **({"controller": overrides} if overrides else {}),
                      "success_rate": res["success_rate"], "mean_steps": res["mean_steps"],
                      "misbehaviour_rate": res["misbehaviour_rate"]})
-        print(f"| {kind} | {r or sigma or p} | {length} | {100 * res['success_rate']:.1f}% | "
+        name = kind + "".join(f", {k}={v:g}" for k, v in overrides.items())
+        print(f"| {name} | {r or sigma or p} | {length} | {100 * res['success_rate']:.1f}% | "
               f"{res['mean_steps']:.1f} | {100 * res['misbehaviour_rate']:.1f}% |", flush=True)
 
     for length in lengths:
@@ -104,6 +137,10 @@ def main() -> int:
     for length in lengths:
         for sigma in sigmas:
             row("gaussian noise", length, sigma=sigma)
+    for variant in variants:  # the variant without noise first, then with each sigma
+        for length in lengths:
+            for sigma in [0.0, *sigmas]:
+                row("gaussian noise", length, sigma=sigma, variant=variant)
     doc = {"card": card(), "date": datetime.date.today().isoformat(),
            "command": "python experiments/base_robustness.py " + shlex.join(sys.argv[1:]),
            "task": args.task, "episodes": args.episodes, "rows": rows}
