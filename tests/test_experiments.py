@@ -113,3 +113,25 @@ def test_git_revision_of_a_tree_without_git_comes_from_the_environment(monkeypat
     assert common.git_revision() == "unknown"
     monkeypatch.setenv("DDPGWB_GIT_REVISION", "abc123")
     assert common.git_revision() == "abc123"
+
+
+def test_controller_variants_parse_and_trace_like_the_fixed_controller():
+    import jax
+
+    import base_robustness
+    from ddpgwb_jax.controllers import CONTROLLERS, TemplateParams, make_controller, template_action
+
+    default = CONTROLLERS["block_cup"]["default"]
+    overrides, params = base_robustness.parse_variant("align_tol=0.02,kp_pos=10", default)
+    assert overrides == {"align_tol": 0.02, "kp_pos": 10.0}
+    assert params == default._replace(align_tol=0.02, kp_pos=10.0)
+    with pytest.raises(ValueError, match="bad controller override 'algn_tol=1'.*align_tol"):
+        base_robustness.parse_variant("algn_tol=1", default)
+    with pytest.raises(ValueError, match="bad value 'fast' for kp_pos"):
+        base_robustness.parse_variant("kp_pos=fast", default)
+    # numbers passed traced give the actions of the controller that has them as constants
+    obs = jax.random.uniform(jax.random.key(0), (64, 20), minval=-0.2, maxval=0.6)
+    traced = jax.jit(jax.vmap(template_action, in_axes=(0, None)))(
+        obs, TemplateParams(*(jnp.float32(x) for x in default)))
+    fixed = jax.jit(jax.vmap(make_controller("block_cup")))(obs)
+    assert jnp.array_equal(traced, fixed)
