@@ -117,7 +117,8 @@ def main() -> int:
         overrides, params = variant or ({}, default)
         params = TemplateParams(*(jnp.float32(x) for x in params))
         res = summarize(rollout(jax.random.key(0), p, open_only, length, offset, sigma, params))
-        size = {"r": r} if r else {"sigma": sigma} if sigma else {"p": p}
+        size = ({"r": r} if r else {"sigma": sigma} if sigma or kind == "gaussian noise"
+                else {"p": p})
         rows.append({"perturbation": kind, **size, "episode_length": length,
                      **({"controller": overrides} if overrides else {}),
                      "success_rate": res["success_rate"], "mean_steps": res["mean_steps"],
