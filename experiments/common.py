@@ -54,7 +54,10 @@ TABLE1_METHODS = {
     "residual": ("algo=residual",),
     "ddpgwb": ("algo=ddpgwb",),
 }
-ENSEMBLE = ("total_steps=1000000", "episode_length=140")
+# 1e6 steps of 140-step episodes, tested every 30 episodes' worth of steps (SPEC §5); collected
+# wide (200 envs per seed, the update-to-data ratio unchanged), which halves stacking's training
+# time on a GPU against the default preset
+ENSEMBLE = ("preset=wide", "total_steps=1000000", "episode_length=140", "eval_every=4200")
 IMAGE = ("obs=image", "total_steps=400000", "update_ratio=0.5", "agent.buffer_size=100000")
 
 

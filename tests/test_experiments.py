@@ -29,6 +29,10 @@ def test_cells_cover_the_paper():
     assert {c.method for c in ens} == {"base_base0", "base_base1", "ddpgwb_base0", "ddpgwb_base1",
                                        "ddpgwb_base01"}
     assert all(c.task == "cup_cup" and c.episode_length == 140 for c in ens)
+    from ddpgwb_jax.config import resolve
+    trained = resolve([o for o in ens[-1].overrides])  # every 30 episodes of 140 steps
+    assert (trained.steps_per_eval, trained.num_envs, trained.episode_length) == (4200, 200, 140)
+    assert trained.agent.controllers == ("base0", "base1")
     with pytest.raises(ValueError, match="unknown experiment 'tabel1'"):
         common.cells_of(["tabel1"], common.TASKS)
     assert common._groups([0, 1, 3, 4, 6]) == [(0, 2), (3, 2), (6, 1)]
