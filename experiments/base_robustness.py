@@ -40,8 +40,12 @@ from ddpgwb_jax.evaluation import evaluate, summarize  # noqa: E402
 
 
 def make_rollout(task: str, max_length: int, episodes: int):
-    """(key, p, open_only, step_limit, offset, sigma, params) -> EvalMetrics of `episodes`
-    episodes of the template controller with numbers `params`."""
+    """A jitted rollout of the template controller under one perturbation.
+
+    Returns:
+      (key, p, open_only, step_limit, offset, sigma, params) -> EvalMetrics of `episodes`
+      episodes of the template controller with numbers `params`.
+    """
     env = make_env(task, EnvConfig(episode_length=max_length))
 
     def rollout(key, p, open_only, step_limit, offset, sigma, params):
@@ -111,8 +115,10 @@ def main() -> int:
     print("|---|---|---|---|---|---|")
 
     def row(kind, length, p=0.0, open_only=False, r=0.0, axis=0, sigma=0.0, variant=None):
-        """One perturbation: replaced steps (p, open_only), an offset r on one axis, or noise;
-        of the default controller or of a variant (overrides, numbers)."""
+        """One row: replaced steps (p, open_only), an offset r on one axis, or noise.
+
+        `variant` is (overrides, numbers) of a controller other than the default.
+        """
         offset = jnp.zeros(5).at[axis].set(r)
         overrides, params = variant or ({}, default)
         params = TemplateParams(*(jnp.float32(x) for x in params))

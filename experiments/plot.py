@@ -164,7 +164,7 @@ def learning_curves_png(path: Path) -> None:
     # methods whose cells are not run yet
     legend = {}
     for ax in axes.flat:
-        for handle, label in zip(*ax.get_legend_handles_labels()):
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             legend.setdefault(label, handle)
     if legend:
         axes[0, 0].legend(legend.values(), legend.keys(), fontsize=8)

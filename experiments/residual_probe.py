@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 
 from ddpgwb_jax import checkpoint  # noqa: E402
 from ddpgwb_jax.config import from_dict  # noqa: E402
+from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.training import make_train, seed_keys  # noqa: E402
 
@@ -48,8 +49,6 @@ def corrections(run_dir: Path, last: int, seed_index: int = 0, env=None,
         raise ValueError(f"{run_dir} is a run of algo={cfg.algo}, not residual")
     trainer = make_train(cfg, env, controllers)
     if controllers is None:
-        from ddpgwb_jax.controllers import make_controller
-
         controllers = [make_controller(cfg.task, v) for v in cfg.agent.controllers]
     template = jax.eval_shape(jax.vmap(trainer.init), seed_keys(cfg))
     state, meta = checkpoint.restore(run_dir / "checkpoint.msgpack", template)
@@ -64,7 +63,8 @@ def corrections(run_dir: Path, last: int, seed_index: int = 0, env=None,
     executed = jax.vmap(lambda o: trainer.agent.act(params, o))(obs)
     delta = np.asarray(executed - base)
     axes = AXES if delta.shape[1] == len(AXES) else [str(i) for i in range(delta.shape[1])]
-    stats = {"states": n, "evals_done": meta["evals"], "env_steps": int(state.env_steps[seed_index]),
+    stats = {"states": n, "evals_done": meta["evals"],
+             "env_steps": int(state.env_steps[seed_index]),
              "axes": {a: {"mean": round(float(delta[:, i].mean()), 4),
                           "mean_abs": round(float(np.abs(delta[:, i]).mean()), 4),
                           "share_above_0.05": round(float((np.abs(delta[:, i]) > 0.05).mean()), 4),
@@ -91,8 +91,8 @@ def main() -> int:
     print("| axis | mean correction | mean abs | share > 0.05 | share > 0.5 |")
     print("|---|---|---|---|---|")
     for a, s in stats["axes"].items():
-        print(f"| {a} | {s['mean']:+.4f} | {s['mean_abs']:.4f} | {100 * s['share_above_0.05']:.1f}% "
-              f"| {100 * s['share_above_0.5']:.1f}% |")
+        print(f"| {a} | {s['mean']:+.4f} | {s['mean_abs']:.4f} | "
+              f"{100 * s['share_above_0.05']:.1f}% | {100 * s['share_above_0.5']:.1f}% |")
     doc = {"card": card(), "date": datetime.date.today().isoformat(),
            "command": "python experiments/residual_probe.py " + shlex.join(sys.argv[1:]),
            "config": cfg, **stats}

@@ -120,9 +120,9 @@ def test_git_revision_of_a_tree_without_git_comes_from_the_environment(monkeypat
 
 
 def test_controller_variants_parse_and_trace_like_the_fixed_controller():
+    import base_robustness
     import jax
 
-    import base_robustness
     from ddpgwb_jax.controllers import CONTROLLERS, TemplateParams, make_controller, template_action
 
     default = CONTROLLERS["block_cup"]["default"]
@@ -144,12 +144,14 @@ def test_controller_variants_parse_and_trace_like_the_fixed_controller():
 @pytest.mark.parametrize("actor_delay, moved", [(10**6, False), (0, True)])
 def test_residual_probe_reads_the_correction_from_a_checkpoint(tmp_path, actor_delay, moved):
     import residual_probe
+
     from ddpgwb_jax import runner
     from ddpgwb_jax.config import resolve
 
     cfg = resolve([*TINY, "algo=residual", "stop_after=1", f"agent.actor_delay={actor_delay}"])
     runner.run(cfg, tmp_path, env=ToyEnv(), controllers=CONTROLLERS)
-    _, stats = residual_probe.corrections(tmp_path, last=50, env=ToyEnv(), controllers=CONTROLLERS)
+    _, stats = residual_probe.corrections(tmp_path, last=50, env=ToyEnv(),
+                                          controllers=CONTROLLERS)
     assert stats["states"] == 50 and stats["evals_done"] == 1 and list(stats["axes"]) == ["0"]
     # the residual starts at zero: with its actor held still it adds nothing to the controller
     assert (stats["axes"]["0"]["mean_abs"] > 0) == moved
