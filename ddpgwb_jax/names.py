@@ -4,3 +4,6 @@ TASK_NAMES = ("stacking", "block_cup", "cup_cup")
 CONTROLLER_VARIANTS = ("default", "base0", "base1")
 
 POLICY_FILE = "policy.msgpack"  # a finished run's best actors, next to its config.json
+# Written in a run directory whose env or base controllers were passed to `runner.run` instead of
+# built from its config.json: the CLI cannot rebuild them, so it refuses to resume such a run.
+CUSTOM_PARTS_FILE = "custom_parts.json"

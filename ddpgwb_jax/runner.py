@@ -18,7 +18,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ddpgwb_jax import checkpoint, distributed
 from ddpgwb_jax.config import TrainConfig, to_dict
-from ddpgwb_jax.names import POLICY_FILE
+from ddpgwb_jax.names import CUSTOM_PARTS_FILE, POLICY_FILE
 from ddpgwb_jax.training import PeriodRecord, Trainer, make_train, seed_keys
 
 CHECKPOINT = "checkpoint.msgpack"
@@ -132,6 +132,13 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
         if main:
             run_dir.mkdir(parents=True, exist_ok=True)
             _write_json(run_dir / "config.json", to_dict(cfg))
+            custom = [name for name, part in (("env", env), ("controllers", controllers))
+                      if part is not None]
+            if custom:
+                _write_json(run_dir / CUSTOM_PARTS_FILE, {
+                    "passed_to_runner_run": custom,
+                    "note": "not built from config.json; continue this run from Python with the "
+                            "same ones: runner.run(cfg, run_dir, resume=True, ...)"})
         state = init_fn(keys)
         evals_done, elapsed = 0, 0.0
     jax.block_until_ready(state)

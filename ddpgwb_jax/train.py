@@ -21,6 +21,7 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from ddpgwb_jax.config import TrainConfig, for_session, from_dict, resolve  # noqa: E402
+from ddpgwb_jax.names import CUSTOM_PARTS_FILE  # noqa: E402
 
 
 def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, Path, bool]:
@@ -41,6 +42,10 @@ def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, 
             raise FileNotFoundError(f"not a run directory (no config.json): {run_dir}")
         if not (run_dir / "checkpoint.msgpack").is_file():
             raise FileNotFoundError(f"no checkpoint to resume from in {run_dir}")
+        if (run_dir / CUSTOM_PARTS_FILE).is_file():
+            raise ValueError(f"{run_dir} was trained with an env or base controllers passed to "
+                             "runner.run, which the CLI cannot rebuild; resume it from Python with "
+                             "the same ones (runner.run(cfg, run_dir, resume=True, ...))")
         cfg = for_session(from_dict(json.loads((run_dir / "config.json").read_text())), rest)
         return cfg, run_dir, True
     cfg = resolve(argv)

@@ -150,6 +150,8 @@ def test_residual_probe_reads_the_correction_from_a_checkpoint(tmp_path, actor_d
 
     cfg = resolve([*TINY, "algo=residual", "stop_after=1", f"agent.actor_delay={actor_delay}"])
     runner.run(cfg, tmp_path, env=ToyEnv(), controllers=CONTROLLERS)
+    custom = json.loads((tmp_path / "custom_parts.json").read_text())  # the CLI won't resume it
+    assert custom["passed_to_runner_run"] == ["env", "controllers"]
     _, stats = residual_probe.corrections(tmp_path, last=50, env=ToyEnv(),
                                           controllers=CONTROLLERS)
     assert stats["states"] == 50 and stats["evals_done"] == 1 and list(stats["axes"]) == ["0"]

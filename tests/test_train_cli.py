@@ -74,6 +74,10 @@ def test_run_directories_are_checked(tmp_path):
     (tmp_path / "r" / "config.json").write_text(json.dumps(to_dict(saved)))
     assert parse_args([f"resume={tmp_path / 'r'}"])[0].stop_after == 0
     assert parse_args([f"resume={tmp_path / 'r'}", "stop_after=5"])[0].stop_after == 5
+    # a run trained with controllers passed to runner.run: the CLI would rebuild other ones
+    (tmp_path / "r" / "custom_parts.json").write_text("{}")
+    with pytest.raises(ValueError, match="base controllers passed to runner.run.*from Python"):
+        parse_args([f"resume={tmp_path / 'r'}"])
 
 
 def test_default_run_directory_needs_no_existing_folder(tmp_path, monkeypatch):
