@@ -97,9 +97,9 @@ def main() -> int:
                    help="';'-separated controller variants (key=number,...) for the noise rows")
     p.add_argument("--out", default="")
     args = p.parse_args()
-    default = CONTROLLERS[args.task]["default"] if args.task in CONTROLLERS else None
-    if default is None:
+    if args.task not in CONTROLLERS:
         p.error(f"unknown task {args.task!r}; valid tasks: {', '.join(CONTROLLERS)}")
+    default = CONTROLLERS[args.task]["default"]
     try:
         variants = [parse_variant(v, default) for v in args.variants.split(";") if v]
     except ValueError as e:

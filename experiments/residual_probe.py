@@ -30,9 +30,9 @@ import numpy as np  # noqa: E402
 
 from ddpgwb_jax import checkpoint  # noqa: E402
 from ddpgwb_jax.config import from_dict  # noqa: E402
-from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
-from ddpgwb_jax.training import make_train, seed_keys  # noqa: E402
+from ddpgwb_jax.runner import CHECKPOINT  # noqa: E402
+from ddpgwb_jax.training import make_env_and_controllers, make_train, seed_keys  # noqa: E402
 
 AXES = ("x", "y", "z", "yaw", "grip")
 
@@ -47,11 +47,12 @@ def corrections(run_dir: Path, last: int, seed_index: int = 0, env=None,
     cfg = from_dict(cfg_dict)
     if cfg.algo != "residual":
         raise ValueError(f"{run_dir} is a run of algo={cfg.algo}, not residual")
+    if env is None:  # the run's own env and controllers, built as the trainer builds them
+        env, default_controllers = make_env_and_controllers(cfg)
+        controllers = default_controllers if controllers is None else controllers
     trainer = make_train(cfg, env, controllers)
-    if controllers is None:
-        controllers = [make_controller(cfg.task, v) for v in cfg.agent.controllers]
     template = jax.eval_shape(jax.vmap(trainer.init), seed_keys(cfg))
-    state, meta = checkpoint.restore(run_dir / "checkpoint.msgpack", template)
+    state, meta = checkpoint.restore(run_dir / CHECKPOINT, template)
     params = jax.tree.map(lambda x: x[seed_index], state.agent.actor_params)
     replay = jax.tree.map(lambda x: x[seed_index], state.replay)
     size, ptr = int(replay.size), int(replay.ptr)
@@ -80,8 +81,8 @@ def main() -> int:
     p.add_argument("--out", default="")
     args = p.parse_args()
     run_dir = Path(args.run)
-    if not (run_dir / "checkpoint.msgpack").is_file():
-        p.error(f"{run_dir} holds no checkpoint.msgpack: not a training run directory")
+    if not (run_dir / CHECKPOINT).is_file():
+        p.error(f"{run_dir} holds no {CHECKPOINT}: not a training run directory")
     try:
         cfg, stats = corrections(run_dir, args.last)
     except ValueError as e:
