@@ -128,12 +128,20 @@ def _groups(seeds: list[int]) -> list[tuple[int, int]]:
 
 
 def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = (),
-                 progress: bool = True, env=None, controllers=None) -> None:
-    """Trains seeds first..first+count-1 of a cell in one run and writes their result files."""
+                 progress: bool = True, env=None, controllers=None,
+                 work_dir: Path | None = None) -> None:
+    """Trains seeds first..first+count-1 of a cell in one run and writes their result files.
+
+    The run lives in the cell's folder (`runs/s<first>x<count>`) unless `work_dir` is given: then
+    it runs (and is resumed) under `work_dir/<experiment>/<task>/<method>/`, and only a finished
+    run's files, without its checkpoint, are copied into the cell's folder.
+    """
     from ddpgwb_jax import runner
     from ddpgwb_jax.config import for_session, from_dict, resolve, session_overrides, to_dict
 
-    run_dir = cell.folder / "runs" / f"s{first}x{count}"
+    kept = cell.folder / "runs" / f"s{first}x{count}"
+    run_dir = (Path(work_dir) / cell.experiment / cell.task / cell.method / kept.name
+               if work_dir else kept)
     argv = [f"task={cell.task}", *cell.overrides, *extra, f"seed={first}", f"seeds={count}",
             f"progress={str(progress).lower()}"]
     command = "python -m ddpgwb_jax.train " + " ".join(argv)
@@ -150,7 +158,11 @@ def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = ()
     if summary is None:
         return  # stopped early (stop_after): resumed next time
     (run_dir / runner.CHECKPOINT).unlink(missing_ok=True)  # large; the results are written
-    write_seed_results(cell, run_dir, to_dict(cfg), summary, command, git_revision())
+    if run_dir != kept:
+        if kept.exists():
+            shutil.rmtree(kept)
+        shutil.copytree(run_dir, kept)
+    write_seed_results(cell, kept, to_dict(cfg), summary, command, git_revision())
 
 
 def write_seed_results(cell: Cell, run_dir: Path, cfg: dict, summary: dict, command: str,
@@ -314,6 +326,9 @@ def main(default: str, argv: list[str] | None = None) -> int:
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra training overrides for every run (e.g. preset=quick)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--work-dir", default="", metavar="DIR",
+                   help="run (and resume) training runs under DIR instead of the results tree; "
+                        "finished runs are copied into their cells without their checkpoints")
     p.add_argument("--import-run", metavar="RUN_DIR", default="",
                    help="adopt a finished training run (a run directory) or an evaluate "
                         "result file (base controllers) into the one selected cell, then stop")
@@ -349,7 +364,8 @@ def main(default: str, argv: list[str] | None = None) -> int:
     from ddpgwb_jax import _xla
 
     _xla.configure()
-    n = run_cells(cells, args.max_runs, tuple(args.set), not args.no_progress)
+    kw = {"work_dir": Path(args.work_dir)} if args.work_dir else {}
+    n = run_cells(cells, args.max_runs, tuple(args.set), not args.no_progress, **kw)
     left = sum(len(c.missing()) for c in cells)
     print(f"{n} runs made; {left} seed results still missing")
     return 0

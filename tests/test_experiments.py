@@ -38,6 +38,25 @@ def test_cells_cover_the_paper():
     assert common._groups([0, 1, 3, 4, 6]) == [(0, 2), (3, 2), (6, 1)]
 
 
+def test_runner_work_dir_keeps_the_run_outside_the_results(tmp_path, monkeypatch):
+    monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
+    work = tmp_path / "scratch"
+    cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=2)
+    kw = dict(progress=False, env=ToyEnv(), controllers=CONTROLLERS, work_dir=work)
+    assert common.run_cells([cell], extra=(*TINY, "stop_after=1"), **kw) == 1
+    live = work / "table1" / "stacking" / "ddpgwb" / "s0x2"
+    assert (live / "checkpoint.msgpack").is_file() and not (cell.folder / "runs").exists()
+    assert common.run_cells([cell], extra=TINY, **kw) == 1  # resumed from the work dir
+    assert cell.missing() == []
+    kept = cell.folder / "runs" / "s0x2"
+    assert sorted(p.name for p in kept.iterdir()) == sorted(
+        p.name for p in live.iterdir())  # the finished run, copied
+    assert not (kept / "checkpoint.msgpack").exists() and (kept / "policy.msgpack").is_file()
+    doc = json.loads(cell.result(0).read_text())
+    assert [r["eval"] for r in doc["curve"]] == [1, 2]
+    assert doc["run_dir"] == str(kept)  # the copy in the results tree, not the work dir
+
+
 def test_runner_skips_done_seeds_and_resumes(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
     cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=3)
