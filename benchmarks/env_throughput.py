@@ -102,7 +102,7 @@ def mujoco_c_steps_per_s(task: str, nthread: int, num_envs: int, env_steps: int)
 
 
 def pybullet_kuka_steps_per_s(env_steps: int = 2000) -> float:
-    """PyBullet's own KUKA + gripper with two cubes, stepped as the reference env: IK, 3 substeps."""
+    """PyBullet's KUKA + gripper with two cubes, stepped as the reference env: IK, 3 substeps."""
     import pybullet as p
     import pybullet_data
 
@@ -186,7 +186,8 @@ def main() -> None:
             out["tasks"][task] = {"mujoco_c_one_core": mujoco_c_steps_per_s(task, 0, 1, 2000)}
             print(f"| {task} | MuJoCo C, 1 core | {out['tasks'][task]['mujoco_c_one_core']:,.0f} |")
         out["pybullet_kuka_two_cubes_one_core"] = pybullet_kuka_steps_per_s()
-        print(f"| PyBullet KUKA + 2 cubes | 1 core | {out['pybullet_kuka_two_cubes_one_core']:,.0f} |")
+        rate = out["pybullet_kuka_two_cubes_one_core"]
+        print(f"| PyBullet KUKA + 2 cubes | 1 core | {rate:,.0f} |")
         path = ROOT / "results" / "env_throughput_cpu.json"
     if path.exists():  # runs per task accumulate in one file when the card is the same
         old = json.loads(path.read_text())

@@ -17,7 +17,9 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import ddpgwb_jax._xla  # noqa: E402,F401  (fast XLA:CPU flags before jax)
+from ddpgwb_jax import _xla  # noqa: E402
+
+_xla.configure()  # fast XLA:CPU flags, before jax is imported
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -89,9 +91,11 @@ def main() -> None:
     for task in dict.fromkeys(r["task"] for r in rows):
         for view in dict.fromkeys(r["view"] for r in rows):
             for i in (0, 1):
-                sel = [r["iou"] for r in compared if (r["task"], r["view"], r["object"]) == (task, view, i)]
+                sel = [r["iou"] for r in compared
+                       if (r["task"], r["view"], r["object"]) == (task, view, i)]
                 if sel:
-                    print(f"{task:10s} {view:6s} {i:3d}  {min(sel):7.3f}  {np.mean(sel):8.3f}  {len(sel):8d}")
+                    print(f"{task:10s} {view:6s} {i:3d}  {min(sel):7.3f}  {np.mean(sel):8.3f}  "
+                          f"{len(sel):8d}")
     summary = {"min_iou": min(r["iou"] for r in compared), "compared": len(compared),
                "min_pixels": MIN_PIXELS, "size": args.size, "rows": rows}
     print(f"min IoU over {len(compared)} object masks: {summary['min_iou']:.3f}")

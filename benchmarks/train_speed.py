@@ -55,9 +55,11 @@ def timed(fn, *args, repeats: int = 2):
 
 def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unroll: int = 1,
                 precision: str = "default") -> dict:
-    """Updates/s over `num_seeds` vmapped seeds; `precision` is the float32 matmul precision the
-    programs are traced with (`jax.default_matmul_precision`; "default": the backend's, TF32 on
-    recent NVIDIA cards)."""
+    """Updates/s over `num_seeds` vmapped seeds.
+
+    `precision` is the float32 matmul precision the programs are traced with
+    (`jax.default_matmul_precision`; "default": the backend's, TF32 on recent NVIDIA cards).
+    """
     cfg = AgentConfig()
     env = make_env("stacking")  # the agent of a default stacking run (its inputs included)
     agent = agent_for(resolve([]), env, [make_controller("stacking")])

@@ -83,26 +83,32 @@ class TrainConfig:
     # Derived sizes: read-only, never written back.
     @property
     def steps_per_iter(self) -> int:
+        """Env steps per collect phase, over all of a seed's envs."""
         return self.num_envs * self.collect_steps
 
     @property
     def updates_per_iter(self) -> int:
+        """Gradient updates per update phase (update_ratio per env step, at least one)."""
         return max(1, round(self.update_ratio * self.steps_per_iter))
 
     @property
     def iters_per_eval(self) -> int:
+        """Collect-and-update phases per evaluation period."""
         return max(1, round(self.eval_every / self.steps_per_iter))
 
     @property
     def steps_per_eval(self) -> int:
+        """Env steps per evaluation period (eval_every rounded to whole phases)."""
         return self.iters_per_eval * self.steps_per_iter
 
     @property
     def num_evals(self) -> int:
+        """Evaluation periods in the run: enough to cover total_steps."""
         return max(1, math.ceil(self.total_steps / self.steps_per_eval))
 
     @property
     def buffer_capacity(self) -> int:
+        """Replay slots per seed: buffer_size, or fewer when the run stores fewer steps."""
         return min(self.agent.buffer_size, self.num_evals * self.steps_per_eval)
 
 
@@ -165,7 +171,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError("agent.batch_size and agent.hidden must be positive and "
                          "agent.buffer_size at least agent.batch_size")
     if not (0 < a.tau <= 1 and 0 <= a.gamma <= 1 and 0 <= a.epsilon_start <= 1):
-        raise ValueError("agent.tau must lie in (0, 1]; agent.gamma and agent.epsilon_start in [0, 1]")
+        raise ValueError("agent.tau must lie in (0, 1]; agent.gamma and agent.epsilon_start "
+                         "in [0, 1]")
     return cfg
 
 
@@ -200,8 +207,10 @@ def session_overrides(argv: list[str]) -> list[str]:
 
 
 def for_session(saved: TrainConfig, argv: list[str]) -> TrainConfig:
-    """A saved run's config for the session that resumes it: it runs to the end
-    (stop_after 0) unless argv sets this session's own stop; progress may change too.
+    """A saved run's config for the session that resumes it.
+
+    It runs to the end (stop_after 0) unless argv sets this session's own stop; progress may
+    change too.
 
     Raises:
       ValueError: argv sets anything beyond SESSION_KEYS.

@@ -1,5 +1,8 @@
-"""Demonstrations for DDPG w/ BC + Demo (Nair et al. 2018): successful base-controller episodes
-collected on device into their own replay buffer before training (SPEC §4)."""
+"""Demonstrations for DDPG w/ BC + Demo (Nair et al. 2018).
+
+Successful base-controller episodes, collected on device into their own replay buffer before
+training (SPEC §4).
+"""
 
 from typing import Callable, NamedTuple
 

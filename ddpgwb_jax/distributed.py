@@ -1,11 +1,11 @@
-"""Multi-host runs through JAX's own multi-process runtime (`jax.distributed`).
+r"""Multi-host runs through JAX's own multi-process runtime (`jax.distributed`).
 
 Every host runs the same command; the seeds are sharded over all hosts' devices and nothing is
 exchanged between seeds, so the only traffic is the small per-evaluation records (and the state at
 checkpoints) gathered to write the run's files, which process 0 alone writes. Launch settings come
 from the environment, not the run's config, so a run resumes under any launch:
 
-  DDPGWB_COORDINATOR=host0:12355 DDPGWB_NUM_PROCESSES=2 DDPGWB_PROCESS_ID=<0 or 1> \\
+  DDPGWB_COORDINATOR=host0:12355 DDPGWB_NUM_PROCESSES=2 DDPGWB_PROCESS_ID=<0 or 1> \
       python -m ddpgwb_jax.train task=stacking seeds=16 run_dir=/shared/runs/s16
 
 `DDPGWB_DISTRIBUTED=auto` instead lets JAX detect the cluster (SLURM, Open MPI, Kubernetes...).
@@ -41,7 +41,8 @@ def maybe_initialize() -> bool:
         return False
     missing = [k for k, v in given.items() if not v]
     if missing:
-        raise ValueError(f"multi-process launch needs {', '.join(ENV_VARS)}; {missing[0]} is not set")
+        raise ValueError(
+            f"multi-process launch needs {', '.join(ENV_VARS)}; {missing[0]} is not set")
     try:
         num, pid = int(given["DDPGWB_NUM_PROCESSES"]), int(given["DDPGWB_PROCESS_ID"])
     except ValueError:

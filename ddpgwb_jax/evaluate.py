@@ -25,8 +25,8 @@ from pathlib import Path  # noqa: E402
 
 from ddpgwb_jax.cli import parse_overrides  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS as VARIANTS  # noqa: E402
-from ddpgwb_jax.names import TASK_NAMES as TASKS  # noqa: E402
 from ddpgwb_jax.names import POLICY_FILE  # noqa: E402
+from ddpgwb_jax.names import TASK_NAMES as TASKS  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -179,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     trained = cfg.policy not in (*VARIANTS, "all")  # a run directory
     variants = list(VARIANTS) if cfg.policy == "all" else [cfg.policy]
     print(f"{cfg.episodes} episodes each on {card()}")
-    print("| task | policy | step limit | success | mean steps (successes) | misbehaviour | wall s |")
+    print("| task | policy | step limit | success | mean steps (successes) | misbehaviour "
+          "| wall s |")
     print("|---|---|---|---|---|---|---|")
     results = {}
     for task in tasks:
@@ -188,8 +189,9 @@ def main(argv: list[str] | None = None) -> int:
         else:
             results[task] = evaluate_controllers(task, variants, cfg)
         for v, r in results[task].items():
-            print(f"| {task} | {v} | {r['episode_length']} | {r['success_rate']:.2%} | {r['mean_steps']:.1f} | "
-                  f"{r['misbehaviour_rate']:.2%} | {r['wall_s']} |", flush=True)
+            print(f"| {task} | {v} | {r['episode_length']} | {r['success_rate']:.2%} | "
+                  f"{r['mean_steps']:.1f} | {r['misbehaviour_rate']:.2%} | {r['wall_s']} |",
+                  flush=True)
     if cfg.out:
         doc = {"card": card(),
                "date": datetime.date.today().isoformat(),

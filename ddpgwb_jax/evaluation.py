@@ -53,6 +53,7 @@ class Tally(NamedTuple):
 
 
 def start_tally(num_episodes: int) -> Tally:
+    """A tally of `num_episodes` episodes, none ended yet."""
     no = jnp.zeros(num_episodes, bool)
     return Tally(no, no, no, jnp.zeros(num_episodes, jnp.int32), jnp.zeros(num_episodes))
 
@@ -74,6 +75,7 @@ def advance(tally: Tally, state, step_limit) -> Tally:
 
 
 def metrics_of(tally: Tally) -> EvalMetrics:
+    """The per-episode outcomes of a finished tally."""
     return EvalMetrics(success=tally.success, steps=tally.steps, misbehaviour=tally.misbehaved,
                        ret=tally.ret)
 

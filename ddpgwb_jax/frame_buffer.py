@@ -26,15 +26,20 @@ from ddpgwb_jax.types import Transition
 
 @struct.dataclass
 class FrameReplayState:
+    """A replay buffer of transitions with frames, and the frames of each env's current obs."""
+
     replay: ReplayState  # Transition with frames and next_qpos (next_frames is None)
     head: jax.Array  # uint8 [num_envs, views, H, W, 3]: frames of the envs' current obs
 
     @property
     def size(self) -> jax.Array:
+        """Transitions stored."""
         return self.replay.size
 
 
 class FrameBuffer(NamedTuple):
+    """The pure functions of a frame replay buffer, and its capacity."""
+
     init: Callable[[Transition], FrameReplayState]
     add: Callable[[FrameReplayState, Transition, jax.Array], FrameReplayState]
     sample: Callable[[FrameReplayState, jax.Array], Transition]

@@ -33,16 +33,19 @@ def desired_goal(obs: jax.Array, offset) -> jax.Array:
 
 
 def with_goal(obs: jax.Array, goal: jax.Array) -> jax.Array:
+    """The goal-conditioned input: obs with the goal appended."""
     return jnp.concatenate([obs, goal], axis=-1)
 
 
 def goal_reward(next_obs: jax.Array, goal: jax.Array) -> jax.Array:
+    """1.0 where the achieved goal in next_obs lies within GOAL_TOLERANCE of `goal`, else 0.0."""
     return (jnp.linalg.norm(next_obs[..., ACHIEVED] - goal, axis=-1) < GOAL_TOLERANCE).astype(
         jnp.float32)
 
 
-def make_her_sampler(capacity: int, batch_size: int, num_envs: int, horizon: int,
-                     offset, future_p: float = 0.8) -> Callable[[ReplayState, jax.Array], Transition]:
+def make_her_sampler(
+    capacity: int, batch_size: int, num_envs: int, horizon: int, offset, future_p: float = 0.8
+) -> Callable[[ReplayState, jax.Array], Transition]:
     """Builds `sample(replay, key) -> batch` of goal-conditioned, relabelled transitions.
 
     Args:

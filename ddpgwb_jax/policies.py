@@ -14,11 +14,12 @@ import jax
 
 from ddpgwb_jax import checkpoint
 from ddpgwb_jax.config import TrainConfig, from_dict
-
 from ddpgwb_jax.names import POLICY_FILE
 
 
 class TrainedPolicy(NamedTuple):
+    """A finished run's actor, ready to act."""
+
     cfg: TrainConfig  # the run's config
     act: Callable  # obs -> action, or (obs, frames) -> action
     image: bool  # the policy takes frames too

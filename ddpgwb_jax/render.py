@@ -153,9 +153,9 @@ def _local_normal(p: jax.Array, gtype: jax.Array, size: jax.Array) -> jax.Array:
     scaled = jnp.abs(p) / jnp.maximum(size, 1e-9)
     axis = jnp.argmax(scaled, axis=-1)
     box = jax.nn.one_hot(axis, 3) * jnp.sign(jnp.take_along_axis(p, axis[:, None], -1))
-    n = jnp.select([gtype[:, None] == PLANE, gtype[:, None] == SPHERE,
-                    gtype[:, None] == CAPSULE, gtype[:, None] == CYLINDER], [plane, sphere,
-                                                                             capsule, cylinder], box)
+    g = gtype[:, None]
+    n = jnp.select([g == PLANE, g == SPHERE, g == CAPSULE, g == CYLINDER],
+                   [plane, sphere, capsule, cylinder], box)
     return n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
 
 
@@ -169,7 +169,8 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
     Args:
       model: the MuJoCo model (static data: geom types, sizes, colours, cameras, lights).
       cameras: camera names, in the order of the output's first axis.
-      height, width: image size in pixels.
+      height: image height in pixels.
+      width: image width in pixels.
 
     Returns:
       A Renderer whose functions take one `mjx.Data` (vmap them for a batch).
@@ -204,7 +205,8 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
     cams = []
     for c in cameras:
         i = names.index(c)
-        rays = camera_rays(float(model.cam_fovy[i]), height, width) @ pose.cam_xmat[i].reshape(3, 3).T
+        rot = pose.cam_xmat[i].reshape(3, 3)
+        rays = camera_rays(float(model.cam_fovy[i]), height, width) @ rot.T
         cams.append(Camera(pose.cam_xpos[i].astype(np.float32), rays.astype(np.float32)))
     visible = [g for g in range(model.ngeom)
                if model.geom_rgba[g, 3] > 0 and model.geom_group[g] in VISIBLE_GROUPS

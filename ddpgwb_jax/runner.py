@@ -46,7 +46,8 @@ def _truncate_metrics(path: Path, evals_done: int) -> None:
     """Drops rows written after the checkpoint (a run stopped between the two)."""
     if not path.exists():
         return
-    keep = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["eval"] <= evals_done]
+    keep = [ln for ln in path.read_text().splitlines()
+            if ln and json.loads(ln)["eval"] <= evals_done]
     path.write_text("".join(ln + "\n" for ln in keep))
 
 
@@ -60,8 +61,8 @@ def seed_sharding(cfg: TrainConfig) -> NamedSharding:
     if jax.process_count() > 1:
         devices = jax.devices()
         if cfg.seeds % len(devices):
-            raise ValueError(f"seeds ({cfg.seeds}) must be a multiple of the {len(devices)} devices "
-                             f"of the {jax.process_count()} processes")
+            raise ValueError(f"seeds ({cfg.seeds}) must be a multiple of the {len(devices)} "
+                             f"devices of the {jax.process_count()} processes")
         return NamedSharding(Mesh(np.array(devices), ("seed",)), PartitionSpec("seed"))
     available = jax.local_devices()
     wanted = len(available) if cfg.devices == "all" else min(int(cfg.devices), len(available))
@@ -99,7 +100,8 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
       run_dir: the run directory (created if new).
       resume: continue from `run_dir/checkpoint.msgpack`.
       command: the command line, recorded in the summary.
-      env, controllers: override the task's env and base controllers (tests use a toy env).
+      env: replaces the task's env (tests use a toy env).
+      controllers: replace the task's base controllers.
 
     Returns:
       The summary dict, or None when the run stopped early at `cfg.stop_after`.

@@ -23,12 +23,11 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from ddpgwb_jax import evaluation, her
 from ddpgwb_jax.agent.ddpgwb import ACTOR_FIELDS, Agent, AgentState, make_agent
 from ddpgwb_jax.buffer import ReplayState, make_buffer
-from ddpgwb_jax import her
 from ddpgwb_jax.config import TrainConfig
 from ddpgwb_jax.demos import make_demos
-from ddpgwb_jax import evaluation
 from ddpgwb_jax.evaluation import Tally, evaluate
 from ddpgwb_jax.frame_buffer import make_frame_buffer
 from ddpgwb_jax.render import make_renderer, render_from_qpos
@@ -108,6 +107,8 @@ class TestRecord(NamedTuple):
 
 
 class TrainOutput(NamedTuple):
+    """What a whole run returns: the final state, the per-period curves, the final test."""
+
     state: TrainState
     curves: PeriodRecord  # leaves [num_evals]
     test: TestRecord
@@ -156,15 +157,18 @@ def make_env_and_controllers(cfg: TrainConfig):
 
 def agent_for(cfg: TrainConfig, env, controllers: Sequence[Callable],
               image_shape: tuple[int, ...] | None = None) -> Agent:
-    """The run's agent: its algo's networks over the env's observation (the trainer and the
-    loaders of finished runs build it here alike)."""
+    """The run's agent: its algo's networks over the env's observation.
+
+    The trainer and the loaders of finished runs build it here alike.
+    """
     goal_offset = her.GOAL_OFFSET.get(cfg.task) if cfg.algo == "her" else None
     return make_agent(cfg.agent, env.obs_dim, env.act_dim, controllers, cfg.algo, goal_offset,
                       image_shape, getattr(env, "obs_scale", None),
                       getattr(env, "obs_features", None))
 
 
-def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | None = None) -> Trainer:
+def make_train(cfg: TrainConfig, env=None,
+               controllers: Sequence[Callable] | None = None) -> Trainer:
     """Builds the run's pure functions.
 
     Args:
@@ -293,8 +297,8 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
             lambda f, x: jnp.where(done.reshape(-1, *([1] * (x.ndim - 1))), f, x), fresh, nxt)
         # One render per env step: of the state each env acts from next (fresh where reset).
         frames = jax.vmap(render_data)(env_state.data) if image else None
-        ts = ts.replace(env_state=env_state, frames=frames, key=key, env_steps=ts.env_steps + n_envs,
-                        episodes=ts.episodes + jnp.sum(done),
+        ts = ts.replace(env_state=env_state, frames=frames, key=key,
+                        env_steps=ts.env_steps + n_envs, episodes=ts.episodes + jnp.sum(done),
                         successes=ts.successes + jnp.sum(done & nxt.success))
         return ts, transition
 
@@ -371,7 +375,8 @@ def make_train(cfg: TrainConfig, env=None, controllers: Sequence[Callable] | Non
                         best_success=jnp.maximum(success, ts.best_success))
         rec = PeriodRecord(
             env_steps=stats.env_steps, eval_success=success,
-            eval_steps=sums[1] / jnp.maximum(sums[0], 1), eval_misbehaviour=sums[2] / cfg.eval_episodes,
+            eval_steps=sums[1] / jnp.maximum(sums[0], 1),
+            eval_misbehaviour=sums[2] / cfg.eval_episodes,
             train_success=stats.successes / jnp.maximum(stats.episodes, 1),
             train_episodes=stats.episodes, epsilon=epsilon(stats.env_steps),
             critic_loss=stats.critic_loss, actor_loss=stats.actor_loss,

@@ -50,7 +50,8 @@ def record(policy: Callable, env, key: jax.Array, episodes: int, render: Callabl
     def body(carry, _):
         state, done, length = carry
         frames = jax.vmap(render)(state.data)
-        action = jax.vmap(policy)(state.obs, frames) if image_policy else jax.vmap(policy)(state.obs)
+        act = jax.vmap(policy)
+        action = act(state.obs, frames) if image_policy else act(state.obs)
         nxt = jax.vmap(env.step)(state, action)
         # a finished episode stays on its last frame
         state = jax.tree.map(lambda n, o: jnp.where(done.reshape(-1, *([1] * (o.ndim - 1))), o, n),
@@ -66,13 +67,14 @@ def record(policy: Callable, env, key: jax.Array, episodes: int, render: Callabl
 
 
 def to_clip(frames: np.ndarray, length: np.ndarray, hold: int = 8) -> np.ndarray:
-    """[T + 1, E, V, H, W, 3] -> [N, H, V * W, 3]: each episode up to its end, held `hold` frames."""
+    """[T + 1, E, V, H, W, 3] -> [N, H, V * W, 3]: each episode to its end, held `hold` frames."""
     parts = []
     for e in range(frames.shape[1]):
         n = int(length[e]) + 1
         ep = frames[:n, e]
         ep = np.concatenate([ep, np.repeat(ep[-1:], hold, axis=0)])
-        parts.append(np.concatenate(list(ep.transpose(1, 0, 2, 3, 4)), axis=2))  # views side by side
+        # the views side by side
+        parts.append(np.concatenate(list(ep.transpose(1, 0, 2, 3, 4)), axis=2))
     return np.concatenate(parts)
 
 

@@ -176,7 +176,8 @@ def write_seed_results(cell: Cell, run_dir: Path, cfg: dict, summary: dict, comm
             "wall_s": summary["wall_s"], "seeds_in_run": len(summary["seeds"]),
             "timings_s": summary["timings_s"], "config": cfg}
     for s in summary["seeds"]:
-        curve = [{k: v for k, v in r.items() if k != "seed"} for r in rows if r["seed"] == s["seed"]]
+        curve = [{k: v for k, v in r.items() if k != "seed"}
+                 for r in rows if r["seed"] == s["seed"]]
         _write(cell.result(s["seed"]), {**meta, "seed": s["seed"], "test": s, "curve": curve})
 
 
@@ -279,8 +280,8 @@ def run_cells(cells: list[Cell], max_runs: int = 0, extra: tuple[str, ...] = (),
         for first, count in _groups(cell.missing()):
             if max_runs and runs >= max_runs:
                 return runs
-            print(f"== {cell.experiment}/{cell.task}/{cell.method}: seeds {first}..{first + count - 1}",
-                  flush=True)
+            print(f"== {cell.experiment}/{cell.task}/{cell.method}: "
+                  f"seeds {first}..{first + count - 1}", flush=True)
             if cell.controller:
                 run_base(cell, base_episodes)
             else:
@@ -290,8 +291,11 @@ def run_cells(cells: list[Cell], max_runs: int = 0, extra: tuple[str, ...] = (),
 
 
 def _import_cli(cells: list[Cell], path: Path) -> int:
-    """--import-run: an evaluate result file into a base cell, or a run directory into a training
-    cell; exactly one such cell must be selected."""
+    """--import-run: adopts an evaluate result file or a finished run into the selected cell.
+
+    An evaluate result file goes into a base cell, a run directory into a training cell; exactly
+    one such cell must be selected.
+    """
     import sys
 
     evaluation = path.is_file()

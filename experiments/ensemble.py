@@ -1,4 +1,4 @@
-"""Table 2: Base 0, Base 1 and DDPGwB with each and with both, cup-cup, 1e6 steps, 140-step episodes.
+"""Table 2: Base 0, Base 1, DDPGwB with each and with both; cup-cup, 1e6 steps, 140-step episodes.
 
   python experiments/ensemble.py [--tasks stacking] [--missing] [--max-runs N]
 

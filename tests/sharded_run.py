@@ -7,7 +7,8 @@ evaluation period, and whether the counters agree. Used by test_sharding.py.
 import os
 import sys
 
-os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                           + " --xla_force_host_platform_device_count=4")
 os.environ["JAX_PLATFORMS"] = "cpu"
 
 import dataclasses  # noqa: E402
@@ -36,7 +37,7 @@ def main(out: Path) -> None:
         states[devices], _ = checkpoint.restore(out / devices / "checkpoint.msgpack", template)
     diff = max(float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
                for a, b in zip(jax.tree.leaves(states["all"].agent),
-                               jax.tree.leaves(states["1"].agent)))
+                               jax.tree.leaves(states["1"].agent), strict=True))
     same_counts = all(int(np.all(np.asarray(getattr(states["all"], k)) ==
                                  np.asarray(getattr(states["1"], k))))
                       for k in ("env_steps", "episodes", "successes", "evals"))

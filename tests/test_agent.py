@@ -30,7 +30,7 @@ def test_updates_lower_the_critic_loss_and_move_targets_by_tau(key):
     new, first = update(state, data)
     for target, old, online in zip(jax.tree.leaves(new.target_critic_params),
                                    jax.tree.leaves(state.target_critic_params),
-                                   jax.tree.leaves(new.critic_params)):
+                                   jax.tree.leaves(new.critic_params), strict=True):
         np.testing.assert_allclose(target, 0.75 * old + 0.25 * online, rtol=1e-6, atol=1e-7)
     for _ in range(50):
         new, last = update(new, data)

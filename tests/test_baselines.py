@@ -163,7 +163,8 @@ def test_actor_delay_trains_the_critic_alone_first(key):
     ts2, _ = learn(ts1)
 
     def same(a, b):
-        return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+        return all(np.array_equal(x, y)
+                   for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
 
     assert int(ts1.agent.steps) > 0
     assert same(ts1.agent.actor_params, ts0.agent.actor_params)

@@ -1,4 +1,4 @@
-"""Device replay buffer: wrap-around, can_sample, uniform sampling of filled slots, per-seed vmap."""
+"""Device replay buffer: wrap-around, can_sample, uniform sampling of filled slots, seed vmap."""
 
 import chex
 import jax

@@ -49,7 +49,7 @@ def test_reset_step_jit_vmap_and_objects_rest(task):
 
 
 def test_reset_state_equals_a_fully_forwarded_one():
-    """Reset computes positions only: a full forward pass adds nothing read, and episodes run alike."""
+    """Reset computes positions only: a full forward adds nothing read, and episodes run alike."""
     env, reset, rollout = env_and_fns("stacking")
     state = reset(jax.random.split(jax.random.key(4), BATCH))
     full = jax.jit(jax.vmap(lambda d: mjx.forward(env.mjx_model, d)))(state.data)

@@ -51,7 +51,7 @@ def test_chunked_episodes_have_the_outcomes_of_one_batch(key):
     run = jax.jit(lambda k, b: evaluate(noisy, env, k, 24, policy_key=jax.random.key(7),
                                         max_batch=b), static_argnums=1)
     whole, chunked = run(key, 24), run(key, 5)  # 5 -> four chunks of 6
-    for a, b in zip(whole, chunked):
+    for a, b in zip(whole, chunked, strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert 0 < int(jnp.sum(whole.success)) < 24  # the noise changes outcomes
 
@@ -74,7 +74,8 @@ def test_cli_errors(argv, message):
 def test_trained_policy_round_trip(tmp_path, key):
     import json
 
-    from ddpgwb_jax import checkpoint, config, evaluate as cli
+    from ddpgwb_jax import checkpoint, config
+    from ddpgwb_jax import evaluate as cli
     from ddpgwb_jax.policies import load_policy
     from ddpgwb_jax.training import agent_for, make_env_and_controllers, seed_keys
 
@@ -90,7 +91,8 @@ def test_trained_policy_round_trip(tmp_path, key):
     checkpoint.save(run / "policy.msgpack", params, {"seeds": 2})
     obs = env.reset(key).obs
     loaded = load_policy(run, 1)
-    np.testing.assert_allclose(loaded.act(obs), agent.act(jax.tree.map(lambda x: x[1], params), obs))
+    second = jax.tree.map(lambda x: x[1], params)
+    np.testing.assert_allclose(loaded.act(obs), agent.act(second, obs))
     assert not loaded.image
     with pytest.raises(ValueError, match="policy_seed 2 outside the run's 2 seeds"):
         load_policy(run, 2)

@@ -120,7 +120,8 @@ def test_import_evaluation(tmp_path, monkeypatch):
     common.import_evaluation(cell, path)
     assert cell.missing() == []
     assert json.loads(cell.result(0).read_text())["test"]["test_success"] == 0.9
-    path.write_text(json.dumps({**doc, "tasks": {"stacking": {"default": {**res, "episodes": 100}}}}))
+    fewer = {"stacking": {"default": {**res, "episodes": 100}}}
+    path.write_text(json.dumps({**doc, "tasks": fewer}))
     with pytest.raises(ValueError, match="100 episodes of 100 steps, the cell needs 1000"):
         common.import_evaluation(cell, path)
     with pytest.raises(ValueError, match="holds no stacking / base0 result"):

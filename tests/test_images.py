@@ -1,4 +1,4 @@
-"""Image policies: frame buffer bookkeeping, spatial-softmax keypoints, image actor, a train step."""
+"""Image policies: frame buffer bookkeeping, spatial-softmax keypoints, image actor, train step."""
 
 import jax
 import jax.numpy as jnp
@@ -87,7 +87,8 @@ def test_frame_buffer_rejects_partial_blocks():
 def test_spatial_softmax_finds_a_bright_spot():
     h, w = 24, 32
     for row, col in [(3, 5), (12, 28), (20, 16)]:
-        img = jnp.zeros((h, w, 2)).at[row, col, 0].set(30.0).at[h - 1 - row, w - 1 - col, 1].set(30.0)
+        img = jnp.zeros((h, w, 2)).at[row, col, 0].set(30.0)
+        img = img.at[h - 1 - row, w - 1 - col, 1].set(30.0)
         kp = np.asarray(spatial_softmax(img))
         x_expected = -1 + 2 * col / (w - 1)
         y_expected = -1 + 2 * row / (h - 1)

@@ -128,6 +128,7 @@ def test_point_light_in_the_world_shades_by_distance_and_moving_lights_are_refus
     assert floor[8, 8] > floor[0, 0] > 0  # brighter right under the lamp than in the corner
     with pytest.raises(ValueError, match="not fixed in the world body"):
         render.make_renderer(_lit_scene(light_in_body=True), height=16, width=16, cameras=("top",))
-    with pytest.raises(ValueError, match="not fixed in the world body"):  # in the world, aimed at the box
+    # in the world, aimed at the box
+    with pytest.raises(ValueError, match="not fixed in the world body"):
         render.make_renderer(_lit_scene(light_in_body=False, mode="targetbody"), height=16,
                              width=16, cameras=("top",))

@@ -46,7 +46,7 @@ def test_two_processes_match_one(tmp_path):
                                        str(tmp_path / "mp")], env=env, stdout=subprocess.PIPE,
                                       stderr=subprocess.PIPE, text=True))
     outs = [p.communicate(timeout=600) for p in procs]
-    for p, (_, err) in zip(procs, outs):
+    for p, (_, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err[-2000:]
     info = [json.loads(o.strip().splitlines()[-1]) for o, _ in outs]
     assert [i["process"] for i in info] == [0, 1]
@@ -61,7 +61,7 @@ def test_two_processes_match_one(tmp_path):
     assert ref["devices"] == 4
     mp = json.loads((tmp_path / "mp" / "summary.json").read_text())
     assert mp["devices"] == 4  # every device of both processes
-    for a, b in zip(mp["seeds"], ref["seeds"]):
+    for a, b in zip(mp["seeds"], ref["seeds"], strict=True):
         assert a["seed"] == b["seed"]
         assert abs(a["test_success"] - b["test_success"]) <= 0.02
         assert abs(a["train_success"] - b["train_success"]) <= 0.02
@@ -72,5 +72,5 @@ def test_two_processes_match_one(tmp_path):
     states = [checkpoint.restore(tmp_path / d / "policy.msgpack", template.best_actor_params)[0]
               for d in ("mp", "one")]
     diff = max(float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
-               for a, b in zip(*map(jax.tree.leaves, states)))
+               for a, b in zip(*map(jax.tree.leaves, states), strict=True))
     assert diff < 1e-5

@@ -46,7 +46,7 @@ def test_learns_to_beat_the_base_controller():
 def test_same_key_gives_bit_identical_parameters():
     keys = seed_keys(dataclasses.replace(CFG, seeds=2))
     a, b = compiled_train()(keys), compiled_train()(keys)
-    for x, y in zip(leaves(a.state.agent), leaves(b.state.agent)):
+    for x, y in zip(leaves(a.state.agent), leaves(b.state.agent), strict=True):
         np.testing.assert_array_equal(x, y)
     # and different seeds learn different parameters
     p = a.state.agent.actor_params
@@ -68,11 +68,12 @@ def test_a_seed_in_a_vmapped_batch_equals_the_seed_run_alone():
     batch, rec_b = period(init(seed_keys(dataclasses.replace(CFG, seeds=3))))
     alone, rec_a = period(init(seed_keys(dataclasses.replace(CFG, seed=1, seeds=1))))
     other, _ = period(init(seed_keys(CFG)))  # seed 0: a genuinely different run
-    for x, y, z in zip(leaves(batch.agent), leaves(alone.agent), leaves(other.agent)):
+    for x, y, _z in zip(leaves(batch.agent), leaves(alone.agent), leaves(other.agent), strict=True):
         np.testing.assert_allclose(x[1], y[0], rtol=0, atol=2e-3)
-    assert max(np.max(np.abs(x[1] - z[0])) for x, z in
-               zip(leaves(batch.agent.actor_params), leaves(other.agent.actor_params))) > 0.5
-    for x, y in zip(leaves(batch.replay), leaves(alone.replay)):  # the same transitions
+    assert max(np.max(np.abs(x[1] - z[0])) for x, z in zip(
+        leaves(batch.agent.actor_params), leaves(other.agent.actor_params), strict=True)) > 0.5
+    # the same transitions
+    for x, y in zip(leaves(batch.replay), leaves(alone.replay), strict=True):
         np.testing.assert_allclose(x[1], y[0], rtol=0, atol=1e-3)
     assert int(rec_b.train_episodes[1]) == int(rec_a.train_episodes[0])
 
@@ -84,12 +85,13 @@ def test_resumed_run_equals_the_uninterrupted_run(tmp_path):
                   controllers=CONTROLLERS)
     assert stopped is None and not (tmp_path / "part" / "summary.json").exists()
     resumed = run(cfg, tmp_path / "part", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
-    for a, b in zip(full["seeds"], resumed["seeds"]):
+    for a, b in zip(full["seeds"], resumed["seeds"], strict=True):
         assert {k: v for k, v in a.items() if k != "wall_s"} == \
                {k: v for k, v in b.items() if k != "wall_s"}
 
     def curve(name):
-        rows = [json.loads(ln) for ln in (tmp_path / name / "metrics.jsonl").read_text().splitlines()]
+        text = (tmp_path / name / "metrics.jsonl").read_text()
+        rows = [json.loads(ln) for ln in text.splitlines()]
         return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
 
     assert curve("full") == curve("part")
@@ -138,7 +140,8 @@ def test_overlapped_evaluation_writes_the_rows_of_separate_evaluations(
            [{k: v for k, v in s.items() if k != "wall_s"} for s in resumed["seeds"]]
 
     def curve(name):
-        rows = [json.loads(ln) for ln in (tmp_path / name / "metrics.jsonl").read_text().splitlines()]
+        text = (tmp_path / name / "metrics.jsonl").read_text()
+        rows = [json.loads(ln) for ln in text.splitlines()]
         return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
 
     assert len(curve("off")) == cfg.num_evals * cfg.seeds

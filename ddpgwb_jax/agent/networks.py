@@ -23,6 +23,7 @@ class Actor(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
+        """obs [..., obs_dim] -> action [..., act_dim] in [-1, 1]."""
         x = obs
         for h in self.hidden:
             x = nn.relu(nn.Dense(h)(x))
@@ -37,6 +38,7 @@ class Critic(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """Q values [...] in (0, 1)."""
         x = jnp.concatenate([obs, action], axis=-1)
         for h in self.hidden:
             x = nn.relu(nn.Dense(h)(x))
@@ -76,7 +78,7 @@ class ImageActor(nn.Module):
 
     @nn.compact
     def __call__(self, frames: jax.Array, obs: jax.Array) -> jax.Array:
-        """frames: uint8 [..., V, H, W, 3]; obs: [..., obs_dim] (only the proprioception is used)."""
+        """frames: uint8 [..., V, H, W, 3]; obs: [..., obs_dim] (its proprioception is used)."""
         *lead, v, h, w, _ = frames.shape
         x = frames.reshape(-1, h, w, 3).astype(jnp.float32) / 255.0
         for _ in range(3):

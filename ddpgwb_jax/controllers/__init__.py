@@ -25,8 +25,8 @@ _DEFAULT = {
                                 place_tol=0.01, release_tol=0.005),
     # green cup held at mid height (no pivoting about the pads), carried at 0.33, released just
     # above the blue cup's rim
-    "cup_cup": TemplateParams(grasp_dz=0.0, hover_dz=0.08, carry_z=0.33, release_dz=0.16, rest_z=0.075,
-                              place_tol=0.01, release_tol=0.003),
+    "cup_cup": TemplateParams(grasp_dz=0.0, hover_dz=0.08, carry_z=0.33, release_dz=0.16,
+                              rest_z=0.075, place_tol=0.01, release_tol=0.003),
 }
 
 VARIANTS = CONTROLLER_VARIANTS
@@ -61,6 +61,7 @@ def make_controller(task: str, variant: str = "default") -> Callable[[jax.Array]
     if task not in CONTROLLERS:
         raise ValueError(f"unknown task {task!r}; valid tasks: {', '.join(CONTROLLERS)}")
     if variant not in VARIANTS:
-        raise ValueError(f"unknown controller {variant!r}; valid controllers: {', '.join(VARIANTS)}")
+        raise ValueError(
+            f"unknown controller {variant!r}; valid controllers: {', '.join(VARIANTS)}")
     params = CONTROLLERS[task][variant]
     return lambda obs: template_action(obs, params)

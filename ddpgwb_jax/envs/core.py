@@ -69,9 +69,11 @@ class EnvConfig:
 
     @property
     def physics_steps(self) -> int:
+        """Physics steps of sim_dt per substep; raises ValueError unless a whole number."""
         n = round(self.substep_dt / self.sim_dt)
         if n < 1 or abs(n * self.sim_dt - self.substep_dt) > 1e-9:
-            raise ValueError(f"substep_dt {self.substep_dt} must be a multiple of sim_dt {self.sim_dt}")
+            raise ValueError(
+                f"substep_dt {self.substep_dt} must be a multiple of sim_dt {self.sim_dt}")
         return n
 
 
@@ -81,7 +83,8 @@ class TaskSpec(NamedTuple):
     scene: str  # file name under assets/scenes
     object_z: tuple[float, float]  # resting height of each object's centre
     min_separation: float  # centre distance below which sampled objects overlap
-    success_fn: Callable[[jax.Array, jax.Array], jax.Array]  # (obj_pos [2,3], obj_xmat [2,9]) -> bool
+    # (obj_pos [2, 3], obj_xmat [2, 9]) -> bool
+    success_fn: Callable[[jax.Array, jax.Array], jax.Array]
     failure_fn: Callable[[jax.Array, jax.Array], jax.Array]  # same args -> bool (e.g. cup tipped)
 
 
