@@ -127,6 +127,25 @@ def _groups(seeds: list[int]) -> list[tuple[int, int]]:
     return out
 
 
+def live_run_dir(cell: Cell, first: int, count: int, work_dir: Path | None = None) -> Path:
+    """Where a cell's run of seeds first..first+count-1 trains (and is resumed from)."""
+    name = f"s{first}x{count}"
+    return (Path(work_dir) / cell.experiment / cell.task / cell.method / name if work_dir
+            else cell.folder / "runs" / name)
+
+
+def resumable_from(run_dir: Path) -> int:
+    """Evaluations an interrupted run has checkpointed (0: nothing to resume)."""
+    from ddpgwb_jax import runner
+
+    ckpt, cfg = run_dir / runner.CHECKPOINT, run_dir / "config.json"
+    metrics = run_dir / "metrics.jsonl"
+    if not (ckpt.is_file() and cfg.is_file() and metrics.is_file()):
+        return 0
+    rows = [json.loads(ln) for ln in metrics.read_text().splitlines() if ln]
+    return max((r["eval"] for r in rows), default=0)
+
+
 def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = (),
                  progress: bool = True, env=None, controllers=None,
                  work_dir: Path | None = None) -> None:
@@ -139,9 +158,8 @@ def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = ()
     from ddpgwb_jax import runner
     from ddpgwb_jax.config import for_session, from_dict, resolve, session_overrides, to_dict
 
-    kept = cell.folder / "runs" / f"s{first}x{count}"
-    run_dir = (Path(work_dir) / cell.experiment / cell.task / cell.method / kept.name
-               if work_dir else kept)
+    kept = live_run_dir(cell, first, count)
+    run_dir = live_run_dir(cell, first, count, work_dir)
     argv = [f"task={cell.task}", *cell.overrides, *extra, f"seed={first}", f"seeds={count}",
             f"progress={str(progress).lower()}"]
     command = "python -m ddpgwb_jax.train " + " ".join(argv)
@@ -360,8 +378,16 @@ def main(default: str, argv: list[str] | None = None) -> int:
         return _import_cli(cells, Path(args.import_run))
     if args.missing:
         todo = [(c, c.missing()) for c in cells if c.missing()]
+        work = Path(args.work_dir) if args.work_dir else None
         for c, seeds in todo:
-            print(f"{c.experiment}/{c.task}/{c.method}: seeds {seeds}")
+            runs = []
+            for first, count in _groups(seeds) if not c.controller else []:
+                done = resumable_from(live_run_dir(c, first, count, work))
+                if done:
+                    runs.append(f"seeds {first}..{first + count - 1} resumable after "
+                                f"evaluation {done}")
+            print(f"{c.experiment}/{c.task}/{c.method}: seeds {seeds}"
+                  + (f" ({'; '.join(runs)})" if runs else ""))
         print(f"{sum(len(s) for _, s in todo)} seed results missing in {len(todo)} of "
               f"{len(cells)} cells")
         return 0

@@ -38,21 +38,28 @@ def test_cells_cover_the_paper():
     assert common._groups([0, 1, 3, 4, 6]) == [(0, 2), (3, 2), (6, 1)]
 
 
-def test_runner_work_dir_keeps_the_run_outside_the_results(tmp_path, monkeypatch):
+def test_runner_work_dir_keeps_the_run_outside_the_results(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
     work = tmp_path / "scratch"
-    cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=2)
+    cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",))  # as the real cell
     kw = dict(progress=False, env=ToyEnv(), controllers=CONTROLLERS, work_dir=work)
     assert common.run_cells([cell], extra=(*TINY, "stop_after=1"), **kw) == 1
-    live = work / "table1" / "stacking" / "ddpgwb" / "s0x2"
+    live = work / "table1" / "stacking" / "ddpgwb" / "s0x5"
     assert (live / "checkpoint.msgpack").is_file() and not (cell.folder / "runs").exists()
+    assert common.resumable_from(live) == 1
+    assert common.resumable_from(common.live_run_dir(cell, 0, 5)) == 0  # not in the results
+    assert common.main("table1", ["--tasks", "stacking", "--methods", "ddpgwb", "--missing",
+                                  "--work-dir", str(work)]) == 0
+    assert ("table1/stacking/ddpgwb: seeds [0, 1, 2, 3, 4] (seeds 0..4 resumable after "
+            "evaluation 1)") in capsys.readouterr().out.splitlines()
     assert common.run_cells([cell], extra=TINY, **kw) == 1  # resumed from the work dir
     assert cell.missing() == []
-    kept = cell.folder / "runs" / "s0x2"
+    kept = cell.folder / "runs" / "s0x5"
     assert sorted(p.name for p in kept.iterdir()) == sorted(
         p.name for p in live.iterdir())  # the finished run, copied
     assert not (kept / "checkpoint.msgpack").exists() and (kept / "policy.msgpack").is_file()
-    doc = json.loads(cell.result(0).read_text())
+    assert common.resumable_from(live) == 0  # finished: its checkpoint is gone
+    doc = json.loads(cell.result(4).read_text())
     assert [r["eval"] for r in doc["curve"]] == [1, 2]
     assert doc["run_dir"] == str(kept)  # the copy in the results tree, not the work dir
 
