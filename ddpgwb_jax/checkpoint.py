@@ -10,6 +10,7 @@ import os
 from pathlib import Path
 
 import jax
+import msgpack
 import numpy as np
 from flax import serialization
 
@@ -34,6 +35,22 @@ def save(path: str | Path, tree, meta: dict) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_bytes(serialization.msgpack_serialize(payload))
     os.replace(tmp, path)  # a crash mid-write leaves the previous checkpoint intact
+
+
+def read_meta(path: str | Path) -> dict:
+    """The `meta` a checkpoint was saved with, read without its arrays (only the file's head).
+
+    Raises:
+      FileNotFoundError: when there is no checkpoint.
+      ValueError: when the file holds no meta.
+    """
+    with open(path, "rb") as f:
+        unpacker = msgpack.Unpacker(f, raw=False)
+        for _ in range(unpacker.read_map_header()):
+            if unpacker.unpack() == "meta":
+                return unpacker.unpack()
+            unpacker.skip()
+    raise ValueError(f"checkpoint {path} holds no meta")
 
 
 def restore(path: str | Path, template) -> tuple[object, dict]:

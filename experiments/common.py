@@ -135,15 +135,13 @@ def live_run_dir(cell: Cell, first: int, count: int, work_dir: Path | None = Non
 
 
 def resumable_from(run_dir: Path) -> int:
-    """Evaluations an interrupted run has checkpointed (0: nothing to resume)."""
-    from ddpgwb_jax import runner
+    """Evaluations an interrupted run's checkpoint holds (0: no run to resume there)."""
+    from ddpgwb_jax import checkpoint, runner
 
-    ckpt, cfg = run_dir / runner.CHECKPOINT, run_dir / "config.json"
-    metrics = run_dir / "metrics.jsonl"
-    if not (ckpt.is_file() and cfg.is_file() and metrics.is_file()):
+    ckpt = run_dir / runner.CHECKPOINT
+    if not (ckpt.is_file() and (run_dir / "config.json").is_file()):
         return 0
-    rows = [json.loads(ln) for ln in metrics.read_text().splitlines() if ln]
-    return max((r["eval"] for r in rows), default=0)
+    return checkpoint.read_meta(ckpt)["evals"]
 
 
 def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = (),
@@ -163,7 +161,7 @@ def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = ()
     argv = [f"task={cell.task}", *cell.overrides, *extra, f"seed={first}", f"seeds={count}",
             f"progress={str(progress).lower()}"]
     command = "python -m ddpgwb_jax.train " + " ".join(argv)
-    resume = (run_dir / runner.CHECKPOINT).is_file() and (run_dir / "config.json").is_file()
+    resume = resumable_from(run_dir) > 0
     cfg = resolve(argv)
     if resume:  # the saved config, with this call's session settings (stop, progress)
         saved = from_dict(json.loads((run_dir / "config.json").read_text()))
@@ -376,12 +374,12 @@ def main(default: str, argv: list[str] | None = None) -> int:
         return 2
     if args.import_run:
         return _import_cli(cells, Path(args.import_run))
+    work = Path(args.work_dir) if args.work_dir else None
     if args.missing:
         todo = [(c, c.missing()) for c in cells if c.missing()]
-        work = Path(args.work_dir) if args.work_dir else None
         for c, seeds in todo:
             runs = []
-            for first, count in _groups(seeds) if not c.controller else []:
+            for first, count in _groups(seeds):  # base cells have no run dirs: none found
                 done = resumable_from(live_run_dir(c, first, count, work))
                 if done:
                     runs.append(f"seeds {first}..{first + count - 1} resumable after "
@@ -394,8 +392,7 @@ def main(default: str, argv: list[str] | None = None) -> int:
     from ddpgwb_jax import _xla
 
     _xla.configure()
-    kw = {"work_dir": Path(args.work_dir)} if args.work_dir else {}
-    n = run_cells(cells, args.max_runs, tuple(args.set), not args.no_progress, **kw)
+    n = run_cells(cells, args.max_runs, tuple(args.set), not args.no_progress, work_dir=work)
     left = sum(len(c.missing()) for c in cells)
     print(f"{n} runs made; {left} seed results still missing")
     return 0

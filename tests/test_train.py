@@ -114,6 +114,12 @@ def test_restore_refuses_a_checkpoint_of_another_config(tmp_path):
     other = dataclasses.replace(cfg, num_envs=4)
     with pytest.raises(ValueError, match="does not match this config"):
         run(other, tmp_path / "r", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
+    # the header alone gives the meta that a full restore gives
+    from ddpgwb_jax import checkpoint
+
+    path = tmp_path / "r" / "checkpoint.msgpack"
+    payload_meta = checkpoint.serialization.msgpack_restore(path.read_bytes())["meta"]
+    assert checkpoint.read_meta(path) == payload_meta and payload_meta["evals"] == 1
 
 
 # Periods of 50 collect steps (one evaluation under way at a time), or of 5: each evaluation
