@@ -4,12 +4,15 @@
   python benchmarks/train_speed.py --seeds 64 --unroll 1,4       # the update scan unrolled
   python benchmarks/train_speed.py --seeds 64 --precision default,bfloat16   # matmul precision
   python benchmarks/train_speed.py --split --task stacking --seeds 5
+  python benchmarks/train_speed.py --split --seeds 5 --set obs=image update_ratio=0.5 \
+      agent.buffer_size=100000 total_steps=400000            # an image run's period
 
 Updates: each seed owns a replay buffer of random transitions; one compiled program runs
 `--updates` steps of (sample a batch of 256, base actions at s and s', critic step, actor step,
 Polyak) in `lax.scan`, vmapped over seeds. Split: one evaluation period of the default (fast)
 preset, timed as its three parts: collecting (env steps + Mixed Q-control), updating, and the
-100-episode evaluation. Compile time is excluded from every rate and reported on its own.
+100-episode evaluation (`--set` adds training overrides, e.g. an image run's), and the whole
+run's time those parts add up to. Compile time is excluded from every rate and reported on its own.
 Writes results/train_speed.json (merged per card) and prints markdown tables.
 """
 
@@ -96,10 +99,11 @@ def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unrol
             "updates_per_s": round(num_seeds * num_updates / seconds)}
 
 
-def period_split(task: str, num_seeds: int) -> dict:
-    cfg = resolve([f"task={task}", f"seeds={num_seeds}", "eval_overlap=off"])
+def period_split(task: str, num_seeds: int, overrides: tuple[str, ...] = ()) -> dict:
+    cfg = resolve([f"task={task}", f"seeds={num_seeds}", *overrides, "eval_overlap=off"])
     env_only = dataclasses.replace(cfg, update_ratio=1e-9)  # 1 update per iteration
-    out = {"task": task, "seeds": num_seeds, "num_envs": cfg.num_envs,
+    out = {"task": task, "seeds": num_seeds, "overrides": list(overrides),
+           "num_envs": cfg.num_envs, "evaluations": cfg.num_evals,
            "steps_per_period": cfg.steps_per_eval, "updates_per_period": cfg.iters_per_eval *
            cfg.updates_per_iter, "eval_episodes": cfg.eval_episodes}
     for name, c in (("collect_and_update", cfg), ("collect_only", env_only)):
@@ -113,11 +117,18 @@ def period_split(task: str, num_seeds: int) -> dict:
             seconds, compile_s = timed(jax.jit(jax.vmap(trainer.score)), params, keys)
             out["eval_s"], out["eval_compile_s"] = round(seconds, 3), round(compile_s, 1)
     # the default on a GPU: the period's collecting also steps the last period's test episodes
+    # (image runs always evaluate on their own)
     trainer = make_train(dataclasses.replace(cfg, eval_overlap="on"))
-    state = jax.jit(jax.vmap(trainer.init))(seed_keys(cfg))
-    seconds, compile_s = timed(jax.jit(jax.vmap(trainer.learn_overlapped)), state)
-    out["overlapped_period_s"], out["overlapped_compile_s"] = round(seconds, 3), round(compile_s, 1)
     out["separate_period_s"] = round(out["collect_and_update_s"] + out["eval_s"], 3)
+    period = out["separate_period_s"]
+    if trainer.learn_overlapped is not None:
+        state = jax.jit(jax.vmap(trainer.init))(seed_keys(cfg))
+        seconds, compile_s = timed(jax.jit(jax.vmap(trainer.learn_overlapped)), state)
+        out["overlapped_period_s"] = round(seconds, 3)
+        out["overlapped_compile_s"] = round(compile_s, 1)
+        period = seconds
+    # every period alike, without the final test and compiling
+    out["run_s_from_periods"] = round(cfg.num_evals * period, 1)
     out["update_s"] = round(out["collect_and_update_s"] - out["collect_only_s"], 3)
     out["env_steps_per_s"] = round(num_seeds * cfg.steps_per_eval / out["collect_only_s"])
     out["updates_per_s"] = round(num_seeds * out["updates_per_period"] / max(out["update_s"], 1e-9))
@@ -135,6 +146,8 @@ def main() -> None:
                              "float32, tensorfloat32, bfloat16")
     parser.add_argument("--split", action="store_true", help="time one period's parts instead")
     parser.add_argument("--task", default="stacking")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="--split: training overrides of the timed run (e.g. obs=image)")
     parser.add_argument("--out", default=str(ROOT / "results" / "train_speed.json"))
     args = parser.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
@@ -144,16 +157,18 @@ def main() -> None:
     entry.update({"date": datetime.date.today().isoformat(),
                   "command": "python benchmarks/train_speed.py " + " ".join(sys.argv[1:])})
     if args.split:
-        rows = [period_split(args.task, s) for s in seeds]
-        entry["period_split"] = rows
-        print("| task | seeds | envs/seed | collect s | update s | eval s | period, separate eval s"
-              " | period, overlapped eval s | env-steps/s | updates/s |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
+        rows = [period_split(args.task, s, tuple(args.set)) for s in seeds]
+        entry["period_split_image" if "obs=image" in args.set else "period_split"] = rows
+        print("| task | overrides | seeds | envs/seed | collect s | update s | eval s | period, "
+              "separate eval s | period, overlapped eval s | env-steps/s | updates/s | "
+              "periods | run s from periods |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for r in rows:
-            print(f"| {r['task']} | {r['seeds']} | {r['num_envs']} | {r['collect_only_s']} | "
-                  f"{r['update_s']} | {r['eval_s']} | {r['separate_period_s']} | "
-                  f"{r['overlapped_period_s']} | {r['env_steps_per_s']:,} | "
-                  f"{r['updates_per_s']:,} |", flush=True)
+            print(f"| {r['task']} | {' '.join(r['overrides']) or '-'} | {r['seeds']} | "
+                  f"{r['num_envs']} | {r['collect_only_s']} | {r['update_s']} | {r['eval_s']} | "
+                  f"{r['separate_period_s']} | {r.get('overlapped_period_s', '-')} | "
+                  f"{r['env_steps_per_s']:,} | {r['updates_per_s']:,} | {r['evaluations']} | "
+                  f"{r['run_s_from_periods']:,} |", flush=True)
     else:
         print("| seeds | unroll | precision | updates/seed | s | updates/s (all seeds) |")
         print("|---|---|---|---|---|---|")
