@@ -14,6 +14,8 @@ results/base_robustness_<task>.json and prints a table: success rate and mean st
 successful episodes and misbehaviour rate (a cup tipped), for the step limit of the task (100)
 and a longer one. `--variants` repeats the noise rows for controllers whose template numbers
 differ from the task's default ones (e.g. `--variants 'release_tol=0.01;align_tol=0.02'`).
+`--controller base0` (or base1) starts from the ensemble's controller instead of the default:
+every row and variant then uses its numbers.
 """
 
 import argparse
@@ -95,11 +97,16 @@ def main() -> int:
                    help="Gaussian noise std added to every action, at every step limit")
     p.add_argument("--variants", default="",
                    help="';'-separated controller variants (key=number,...) for the noise rows")
+    p.add_argument("--controller", default="default",
+                   help="the controller whose numbers every row starts from")
     p.add_argument("--out", default="")
     args = p.parse_args()
     if args.task not in CONTROLLERS:
         p.error(f"unknown task {args.task!r}; valid tasks: {', '.join(CONTROLLERS)}")
-    default = CONTROLLERS[args.task]["default"]
+    if args.controller not in CONTROLLERS[args.task]:
+        p.error(f"unknown controller {args.controller!r}; valid controllers: "
+                f"{', '.join(CONTROLLERS[args.task])}")
+    default = CONTROLLERS[args.task][args.controller]
     try:
         variants = [parse_variant(v, default) for v in args.variants.split(";") if v]
     except ValueError as e:
@@ -150,7 +157,8 @@ def main() -> int:
                 row("gaussian noise", length, sigma=sigma, variant=variant)
     doc = {"card": card(), "date": datetime.date.today().isoformat(),
            "command": "python experiments/base_robustness.py " + shlex.join(sys.argv[1:]),
-           "task": args.task, "episodes": args.episodes, "rows": rows}
+           "task": args.task, "controller": args.controller, "episodes": args.episodes,
+           "rows": rows}
     out = Path(args.out) if args.out else ROOT / "results" / f"base_robustness_{args.task}.json"
     out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out}")

@@ -168,6 +168,20 @@ def test_controller_variants_parse_and_trace_like_the_fixed_controller():
     assert jnp.array_equal(traced, fixed)
 
 
+def test_robustness_probe_refuses_an_unknown_controller(tmp_path, monkeypatch, capsys):
+    import base_robustness
+
+    out = tmp_path / "rows.json"
+    monkeypatch.setattr(sys, "argv", ["base_robustness.py", "--task", "cup_cup", "--controller",
+                                      "base7", "--out", str(out)])
+    with pytest.raises(SystemExit) as exit_info:
+        base_robustness.main()
+    assert exit_info.value.code == 2
+    assert "unknown controller 'base7'; valid controllers: default, base0, base1" in (
+        capsys.readouterr().err)
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("actor_delay, moved", [(10**6, False), (0, True)])
 def test_residual_probe_reads_the_correction_from_a_checkpoint(tmp_path, actor_delay, moved):
     import residual_probe
