@@ -10,10 +10,10 @@ offset r along one action axis (x, y or z) added to every step's action, then cl
 residual policy that has settled on a steady correction does to the controller. (d) Gaussian
 noise of standard deviation sigma added to every step's action, then clipped: the executed
 action of Mixed Q-control while epsilon is near 1 (the paper's exploration noise is 0.1). Writes
-results/base_robustness_<task>.json and prints a table: success rate and mean steps of the
-successful episodes and misbehaviour rate (a cup tipped), for the step limit of the task (100)
-and a longer one. `--variants` repeats the noise rows for controllers whose template numbers
-differ from the task's default ones (e.g. `--variants 'release_tol=0.01;align_tol=0.02'`).
+results/base_robustness_<task>[_<controller>].json and prints a table: success rate and mean
+steps of the successful episodes and misbehaviour rate (a cup tipped), for the step limit of the
+task (100) and a longer one. `--variants` repeats the noise rows for controllers whose template
+numbers differ from the task's default ones (e.g. `--variants 'release_tol=0.01;align_tol=0.02'`).
 `--controller base0` (or base1) starts from the ensemble's controller instead of the default:
 every row and variant then uses its numbers.
 """
@@ -159,7 +159,9 @@ def main() -> int:
            "command": "python experiments/base_robustness.py " + shlex.join(sys.argv[1:]),
            "task": args.task, "controller": args.controller, "episodes": args.episodes,
            "rows": rows}
-    out = Path(args.out) if args.out else ROOT / "results" / f"base_robustness_{args.task}.json"
+    suffix = "" if args.controller == "default" else f"_{args.controller}"
+    out = (Path(args.out) if args.out
+           else ROOT / "results" / f"base_robustness_{args.task}{suffix}.json")
     out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out}")
     return 0
