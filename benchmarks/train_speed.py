@@ -135,6 +135,10 @@ def period_split(task: str, num_seeds: int, overrides: tuple[str, ...] = ()) -> 
     return out
 
 
+def _split_key(row: dict) -> tuple:
+    return row["task"], row["seeds"], tuple(row.get("overrides", ()))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="1,8,32,64")
@@ -158,7 +162,10 @@ def main() -> None:
                   "command": "python benchmarks/train_speed.py " + " ".join(sys.argv[1:])})
     if args.split:
         rows = [period_split(args.task, s, tuple(args.set)) for s in seeds]
-        entry["period_split_image" if "obs=image" in args.set else "period_split"] = rows
+        # a row replaces the card's earlier row of the same task, seeds and overrides
+        new = {_split_key(r) for r in rows}
+        entry["period_split"] = [r for r in entry.get("period_split", [])
+                                 if _split_key(r) not in new] + rows
         print("| task | overrides | seeds | envs/seed | collect s | update s | eval s | period, "
               "separate eval s | period, overlapped eval s | env-steps/s | updates/s | "
               "periods | run s from periods |")

@@ -34,7 +34,7 @@ _xla.configure()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from ddpgwb_jax.controllers import CONTROLLERS, TemplateParams, template_action  # noqa: E402
+from ddpgwb_jax.controllers import TemplateParams, controller_params, template_action  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
@@ -101,13 +101,8 @@ def main() -> int:
                    help="the controller whose numbers every row starts from")
     p.add_argument("--out", default="")
     args = p.parse_args()
-    if args.task not in CONTROLLERS:
-        p.error(f"unknown task {args.task!r}; valid tasks: {', '.join(CONTROLLERS)}")
-    if args.controller not in CONTROLLERS[args.task]:
-        p.error(f"unknown controller {args.controller!r}; valid controllers: "
-                f"{', '.join(CONTROLLERS[args.task])}")
-    default = CONTROLLERS[args.task][args.controller]
     try:
+        default = controller_params(args.task, args.controller)
         variants = [parse_variant(v, default) for v in args.variants.split(";") if v]
     except ValueError as e:
         p.error(str(e))

@@ -13,8 +13,8 @@ import jax
 from ddpgwb_jax.controllers.core import TemplateParams, template_action, wrap_quarter_turn
 from ddpgwb_jax.names import CONTROLLER_VARIANTS
 
-__all__ = ["make_controller", "CONTROLLERS", "VARIANTS", "TemplateParams", "template_action",
-           "wrap_quarter_turn"]
+__all__ = ["make_controller", "controller_params", "CONTROLLERS", "VARIANTS", "TemplateParams",
+           "template_action", "wrap_quarter_turn"]
 
 # Per task: grasp point above the object centre, hover, carry height and release height.
 _DEFAULT = {
@@ -48,8 +48,8 @@ CONTROLLERS: dict[str, dict[str, TemplateParams]] = {
 }
 
 
-def make_controller(task: str, variant: str = "default") -> Callable[[jax.Array], jax.Array]:
-    """Returns the base controller `obs [20] -> action [5]` of a task.
+def controller_params(task: str, variant: str = "default") -> TemplateParams:
+    """The template numbers of a task's base controller.
 
     Args:
       task: stacking, block_cup or cup_cup.
@@ -63,5 +63,14 @@ def make_controller(task: str, variant: str = "default") -> Callable[[jax.Array]
     if variant not in VARIANTS:
         raise ValueError(
             f"unknown controller {variant!r}; valid controllers: {', '.join(VARIANTS)}")
-    params = CONTROLLERS[task][variant]
+    return CONTROLLERS[task][variant]
+
+
+def make_controller(task: str, variant: str = "default") -> Callable[[jax.Array], jax.Array]:
+    """Returns the base controller `obs [20] -> action [5]` of a task.
+
+    Raises:
+      ValueError: for an unknown task or variant (see `controller_params`).
+    """
+    params = controller_params(task, variant)
     return lambda obs: template_action(obs, params)
