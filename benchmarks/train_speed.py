@@ -2,7 +2,7 @@
 
   python benchmarks/train_speed.py --seeds 1,8,32,64            # updates/s, seeds vmapped
   python benchmarks/train_speed.py --seeds 64 --unroll 1,4       # the update scan unrolled
-  python benchmarks/train_speed.py --seeds 64 --precision default,bfloat16   # matmul precision
+  python benchmarks/train_speed.py --seeds 64 --precision default,float32    # matmul precision
   python benchmarks/train_speed.py --split --task stacking --seeds 5
   python benchmarks/train_speed.py --split --seeds 5 --set obs=image update_ratio=0.5 \
       agent.buffer_size=100000 total_steps=400000            # an image run's period
@@ -54,6 +54,11 @@ def timed(fn, *args, repeats: int = 2):
         jax.block_until_ready(fn(*args))
         best = min(best, time.perf_counter() - t0)
     return best, compile_s
+
+
+# float32 matmul precisions that lower to different programs ("default" is XLA's DEFAULT, which
+# on recent NVIDIA cards computes float32 matmuls as TF32; jax's "bfloat16" is that same DEFAULT)
+PRECISIONS = ("default", "tensorfloat32", "float32")
 
 
 def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unroll: int = 1,
@@ -146,14 +151,18 @@ def main() -> None:
     parser.add_argument("--unroll", default="1",
                         help="comma-separated unroll factors of the update scan to compare")
     parser.add_argument("--precision", default="default",
-                        help="comma-separated float32 matmul precisions to compare: default, "
-                             "float32, tensorfloat32, bfloat16")
+                        help="comma-separated float32 matmul precisions to compare: "
+                             + ", ".join(PRECISIONS))
     parser.add_argument("--split", action="store_true", help="time one period's parts instead")
     parser.add_argument("--task", default="stacking")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                         help="--split: training overrides of the timed run (e.g. obs=image)")
     parser.add_argument("--out", default=str(ROOT / "results" / "train_speed.json"))
     args = parser.parse_args()
+    for p in args.precision.split(","):
+        if p not in PRECISIONS:
+            parser.error(f"unknown precision {p!r}; valid: {', '.join(PRECISIONS)} (jax's "
+                         "'bfloat16' lowers float32 matmuls exactly as 'default' does)")
     seeds = [int(s) for s in args.seeds.split(",")]
     path = Path(args.out)
     doc = json.loads(path.read_text()) if path.exists() else {}

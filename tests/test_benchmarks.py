@@ -1,0 +1,38 @@
+"""The benchmark scripts' own checks (the timings themselves run on the GPU, never here)."""
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _train_speed():
+    path = ROOT / "benchmarks" / "train_speed.py"
+    spec = importlib.util.spec_from_file_location("train_speed", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_each_matmul_precision_is_its_own_program():
+    x = jnp.ones((4, 4))
+    texts = []
+    for p in _train_speed().PRECISIONS:
+        with jax.default_matmul_precision(None if p == "default" else p):
+            texts.append(jax.jit(lambda a: a @ a).lower(x).as_text())
+    assert len(set(texts)) == len(texts)
+
+
+def test_unknown_precision_is_one_line_and_writes_nothing(tmp_path):
+    out = tmp_path / "speed.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "train_speed.py"),
+                           "--precision", "default,bfloat16", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert "unknown precision 'bfloat16'" in proc.stderr and "float32" in proc.stderr
+    assert not out.exists()
