@@ -68,6 +68,9 @@ class TrainConfig:
     eval_overlap: str = "auto"  # auto, on or off (obs=image always evaluates on its own)
     checkpoint_every: int = 10  # evaluations between checkpoints (and always at the end)
     stop_after: int = 0  # stop (checkpointed) after this many evaluations; 0: run to the end
+    # stop (checkpointed) where one more period might end later than this many seconds after
+    # this session's start (compiling included; the final test is not split); 0: no limit
+    stop_after_s: float = 0.0
     run_dir: str = ""  # where results go; default runs/<task>-<algo>-<time>
     resume: str = ""  # a run directory to continue
     progress: bool = True  # print a progress bar
@@ -160,8 +163,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"obs=image runs with algo=ddpgwb only, not {cfg.algo}")
     if cfg.image_size < 8 or cfg.render_slots < 1:
         raise ValueError("image_size must be at least 8 and render_slots positive")
-    if cfg.update_ratio <= 0 or cfg.stop_after < 0 or cfg.seed < 0:
-        raise ValueError("update_ratio must be positive; stop_after and seed must be >= 0")
+    if cfg.update_ratio <= 0 or cfg.stop_after < 0 or cfg.stop_after_s < 0 or cfg.seed < 0:
+        raise ValueError("update_ratio must be positive; stop_after, stop_after_s and seed must "
+                         "be >= 0")
     if cfg.agent.actor_delay < 0:
         raise ValueError(f"agent.actor_delay must be >= 0, got {cfg.agent.actor_delay}")
     if cfg.agent.residual_scale <= 0:
@@ -198,7 +202,7 @@ def resolve(argv: list[str]) -> TrainConfig:
 
 
 # How one session runs a (resumed) run, not what it computes.
-SESSION_KEYS = ("progress", "stop_after")
+SESSION_KEYS = ("progress", "stop_after", "stop_after_s")
 
 
 def session_overrides(argv: list[str]) -> list[str]:
@@ -209,8 +213,8 @@ def session_overrides(argv: list[str]) -> list[str]:
 def for_session(saved: TrainConfig, argv: list[str]) -> TrainConfig:
     """A saved run's config for the session that resumes it.
 
-    It runs to the end (stop_after 0) unless argv sets this session's own stop; progress may
-    change too.
+    It runs to the end (stop_after and stop_after_s 0) unless argv sets this session's own
+    stop; progress may change too.
 
     Raises:
       ValueError: argv sets anything beyond SESSION_KEYS.
@@ -218,8 +222,9 @@ def for_session(saved: TrainConfig, argv: list[str]) -> TrainConfig:
     others = [a for a in argv if a not in session_overrides(argv)]
     if others:
         raise ValueError(f"resume= continues a run with its saved config (only "
-                         f"{'= and '.join(SESSION_KEYS)}= may change); drop {others[0]!r}")
-    return validate(apply_overrides(dataclasses.replace(saved, stop_after=0), argv))
+                         f"{'=, '.join(SESSION_KEYS)}= may change); drop {others[0]!r}")
+    return validate(apply_overrides(dataclasses.replace(saved, stop_after=0, stop_after_s=0.0),
+                                    argv))
 
 
 def to_dict(cfg: TrainConfig) -> dict:

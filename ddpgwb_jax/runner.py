@@ -104,7 +104,8 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
       controllers: replace the task's base controllers.
 
     Returns:
-      The summary dict, or None when the run stopped early at `cfg.stop_after`.
+      The summary dict, or None when the run stopped early, checkpointed, at `cfg.stop_after`
+      evaluations or before `cfg.stop_after_s` seconds.
     """
     trainer = make_train(cfg, env, controllers)
     shard = seed_sharding(cfg)  # every array below has the seed axis first
@@ -173,6 +174,7 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     slots, pending = trainer.eval_slots, 0  # evaluations under way
     since_ckpt = 0
     t_loop = time.perf_counter()
+    t_period, period_s, save_s = t_loop, 0.0, 0.0
     while evals_done < stop:
         if overlap:
             state, rec = learn_c(state)
@@ -188,6 +190,10 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
         since_ckpt += 1
         if bar is not None:
             bar.update(cfg.steps_per_eval)
+        now = time.perf_counter()
+        period_s, t_period = now - t_period, now
+        if evals_done < stop and _out_of_time(cfg, now - t0, period_s, save_s):
+            stop = evals_done
         if since_ckpt >= cfg.checkpoint_every or evals_done == stop:
             for i in range(pending):
                 state, rec = record_pending_fn(state, score_c(*oldest_fn(state)))
@@ -199,6 +205,8 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
             checkpoint.save(run_dir / CHECKPOINT, state,
                             {"evals": evals_done, "wall_s": wall, "timings": timings})
             since_ckpt = 0
+            t_period = time.perf_counter()
+            save_s = t_period - t_loop
     if bar is not None:
         bar.close()
     if evals_done < cfg.num_evals:
@@ -216,6 +224,25 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     if main:
         _write_json(run_dir / "summary.json", summary)
     return summary
+
+
+def _out_of_time(cfg: TrainConfig, session_s: float, period_s: float, save_s: float) -> bool:
+    """Whether to stop now, before `cfg.stop_after_s` seconds of this session.
+
+    It is time when two more periods (the next, and the evaluations still under way) and a
+    checkpoint might end after the limit.
+
+    Every process of a jax.distributed run takes process 0's answer, so all of them stop at the
+    same period and save the checkpoint together.
+    """
+    if not cfg.stop_after_s:
+        return False
+    late = session_s + 2 * period_s + save_s > cfg.stop_after_s
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        late = bool(multihost_utils.broadcast_one_to_all(np.array(late)))
+    return late
 
 
 def _progress(cfg: TrainConfig, evals_done: int):

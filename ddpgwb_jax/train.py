@@ -70,7 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    from ddpgwb_jax.runner import run
+    from ddpgwb_jax import checkpoint
+    from ddpgwb_jax.runner import CHECKPOINT, run
 
     command = "python -m ddpgwb_jax.train " + " ".join(argv)
     try:
@@ -79,7 +80,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if summary is None:
-        print(f"stopped after {cfg.stop_after} evaluations; continue with resume={run_dir}")
+        done = checkpoint.read_meta(run_dir / CHECKPOINT)["evals"]
+        print(f"stopped after {done} of {cfg.num_evals} evaluations; continue with "
+              f"resume={run_dir}")
         return 0
     print(json.dumps({k: summary[k] for k in ("test_success_mean", "wall_s")}))
     print(f"wrote {run_dir / 'summary.json'}")

@@ -18,6 +18,7 @@ import json
 import os
 import shutil
 import subprocess
+import time
 from pathlib import Path
 from typing import Callable
 
@@ -172,7 +173,7 @@ def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = ()
     summary = runner.run(cfg, run_dir, resume=resume, command=command, env=env,
                          controllers=controllers)
     if summary is None:
-        return  # stopped early (stop_after): resumed next time
+        return  # stopped early (stop_after, stop_after_s): resumed next time
     (run_dir / runner.CHECKPOINT).unlink(missing_ok=True)  # large; the results are written
     if run_dir != kept:
         if kept.exists():
@@ -198,8 +199,8 @@ def write_seed_results(cell: Cell, run_dir: Path, cfg: dict, summary: dict, comm
 
 
 # settings that change how a run is made, not what it computes
-RUN_ONLY = ("run_dir", "resume", "progress", "checkpoint_every", "stop_after", "devices",
-            "eval_overlap")
+RUN_ONLY = ("run_dir", "resume", "progress", "checkpoint_every", "stop_after", "stop_after_s",
+            "devices", "eval_overlap")
 
 
 def import_run(cell: Cell, run_dir: Path) -> list[int]:
@@ -288,20 +289,37 @@ def cells_of(names: list[str], tasks) -> list[Cell]:
     return out
 
 
+# a training run given less time than this is not started (compiling alone takes longer)
+MIN_RUN_S = 60.0
+
+
 def run_cells(cells: list[Cell], max_runs: int = 0, extra: tuple[str, ...] = (),
-              progress: bool = True, base_episodes: int = 1000, **kw) -> int:
-    """Runs the missing seeds of each cell; returns the number of runs made."""
-    runs = 0
+              progress: bool = True, base_episodes: int = 1000, time_limit: float = 0.0,
+              **kw) -> int:
+    """Runs the missing seeds of each cell; returns the number of runs made (stopped ones too).
+
+    With `time_limit` (seconds from this call) every training run gets the time left as its
+    `stop_after_s`, so it stops with a checkpoint that the next call resumes, and no run starts
+    with less than MIN_RUN_S left.
+    """
+    runs, start = 0, time.monotonic()
     for cell in cells:
         for first, count in _groups(cell.missing()):
             if max_runs and runs >= max_runs:
                 return runs
+            limit = ()
+            if time_limit and not cell.controller:
+                left = time_limit - (time.monotonic() - start)
+                if left < MIN_RUN_S:
+                    print(f"time limit: {left:.0f} s left, no further runs started", flush=True)
+                    return runs
+                limit = (f"stop_after_s={max(left, 1e-3):.3f}",)  # 0 would mean no limit
             print(f"== {cell.experiment}/{cell.task}/{cell.method}: "
                   f"seeds {first}..{first + count - 1}", flush=True)
             if cell.controller:
                 run_base(cell, base_episodes)
             else:
-                run_training(cell, first, count, extra, progress, **kw)
+                run_training(cell, first, count, (*extra, *limit), progress, **kw)
             runs += 1
     return runs
 
@@ -345,6 +363,10 @@ def main(default: str, argv: list[str] | None = None) -> int:
     p.add_argument("--max-runs", type=int, default=0, help="stop after this many runs (0: all)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra training overrides for every run (e.g. preset=quick)")
+    p.add_argument("--time-limit", type=float, default=0.0, metavar="SECONDS",
+                   help="stop training runs with a checkpoint so that this command ends within "
+                        "about SECONDS (the next call resumes them; a run's final test is not "
+                        "split, so leave room for it)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--work-dir", default="", metavar="DIR",
                    help="run (and resume) training runs under DIR instead of the results tree; "
@@ -358,6 +380,8 @@ def main(default: str, argv: list[str] | None = None) -> int:
     try:
         if bad:
             raise ValueError(f"unknown task {bad[0]!r}; valid tasks: {', '.join(TASKS)}")
+        if args.time_limit < 0:
+            raise ValueError(f"--time-limit must be >= 0 seconds, got {args.time_limit:g}")
         cells = cells_of(args.experiments, tasks)
         if args.methods:
             order = args.methods.split(",")
@@ -392,7 +416,8 @@ def main(default: str, argv: list[str] | None = None) -> int:
     from ddpgwb_jax import _xla
 
     _xla.configure()
-    n = run_cells(cells, args.max_runs, tuple(args.set), not args.no_progress, work_dir=work)
+    n = run_cells(cells, args.max_runs, tuple(args.set), not args.no_progress,
+                  time_limit=args.time_limit, work_dir=work)
     left = sum(len(c.missing()) for c in cells)
     print(f"{n} runs made; {left} seed results still missing")
     return 0

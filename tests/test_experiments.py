@@ -64,6 +64,25 @@ def test_runner_work_dir_keeps_the_run_outside_the_results(tmp_path, monkeypatch
     assert doc["run_dir"] == str(kept)  # the copy in the results tree, not the work dir
 
 
+def test_runner_time_limit_stops_runs_checkpointed(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
+    cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=2)
+    kw = dict(progress=False, env=ToyEnv(), controllers=CONTROLLERS)
+    # less time than a run needs: none starts
+    assert common.run_cells([cell], extra=TINY, time_limit=common.MIN_RUN_S - 1, **kw) == 0
+    assert "no further runs started" in capsys.readouterr().out
+    assert not cell.folder.exists()
+    # a run whose time is up after its first period stops there, checkpointed, and resumes
+    monkeypatch.setattr(common, "MIN_RUN_S", 0.0)
+    assert common.run_cells([cell], extra=TINY, time_limit=1e-3, **kw) == 1
+    assert cell.missing() == [0, 1]
+    assert common.resumable_from(common.live_run_dir(cell, 0, 2)) == 1
+    assert common.run_cells([cell], extra=TINY, time_limit=1e6, **kw) == 1
+    assert cell.missing() == []
+    assert common.main("table1", ["--time-limit", "-5", "--tasks", "stacking"]) == 2
+    assert "--time-limit must be >= 0" in capsys.readouterr().err
+
+
 def test_runner_skips_done_seeds_and_resumes(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
     cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=3)

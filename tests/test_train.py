@@ -98,6 +98,25 @@ def test_resumed_run_equals_the_uninterrupted_run(tmp_path):
     assert len(curve("full")) == cfg.num_evals * cfg.seeds
 
 
+def test_a_time_limit_stops_checkpointed_and_each_session_has_its_own(tmp_path):
+    from ddpgwb_jax import checkpoint
+
+    cfg = dataclasses.replace(CFG, checkpoint_every=100)  # no periodic checkpoints
+    late = dataclasses.replace(cfg, stop_after_s=1e-9)  # past already after the first period
+    ckpt = tmp_path / "part" / "checkpoint.msgpack"
+    assert run(late, tmp_path / "part", env=ToyEnv(), controllers=CONTROLLERS) is None
+    assert checkpoint.read_meta(ckpt)["evals"] == 1
+    assert run(late, tmp_path / "part", resume=True, env=ToyEnv(),
+               controllers=CONTROLLERS) is None
+    assert checkpoint.read_meta(ckpt)["evals"] == 2  # a resumed session's clock starts anew
+    roomy = dataclasses.replace(cfg, stop_after_s=1e6)
+    resumed = run(roomy, tmp_path / "part", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
+    full = run(cfg, tmp_path / "full", env=ToyEnv(), controllers=CONTROLLERS)
+    for a, b in zip(full["seeds"], resumed["seeds"], strict=True):
+        assert {k: v for k, v in a.items() if k != "wall_s"} == \
+               {k: v for k, v in b.items() if k != "wall_s"}
+
+
 def test_the_warm_up_ramp_limits_early_updates():
     cfg = dataclasses.replace(CFG, total_steps=400, eval_every=40)  # 1 iteration per period
     out = compiled_train(cfg)(seed_keys(cfg))

@@ -69,11 +69,16 @@ def test_run_directories_are_checked(tmp_path):
         parse_args([f"resume={tmp_path / 'r'}", "seeds=3"])
     cfg, run_dir, resuming = parse_args([f"resume={tmp_path / 'r'}", "progress=false"])
     assert resuming and run_dir == tmp_path / "r" and cfg.progress is False
-    # a run split with stop_after=: resuming goes to the end, or to this session's own stop
-    saved = dataclasses.replace(TrainConfig(), stop_after=2)
+    # a run split with stop_after= or stop_after_s=: resuming goes to the end, or to this
+    # session's own stop
+    saved = dataclasses.replace(TrainConfig(), stop_after=2, stop_after_s=500.0)
     (tmp_path / "r" / "config.json").write_text(json.dumps(to_dict(saved)))
-    assert parse_args([f"resume={tmp_path / 'r'}"])[0].stop_after == 0
+    cfg = parse_args([f"resume={tmp_path / 'r'}"])[0]
+    assert cfg.stop_after == 0 and cfg.stop_after_s == 0
     assert parse_args([f"resume={tmp_path / 'r'}", "stop_after=5"])[0].stop_after == 5
+    assert parse_args([f"resume={tmp_path / 'r'}", "stop_after_s=90"])[0].stop_after_s == 90
+    with pytest.raises(ValueError, match="stop_after_s and seed must be >= 0"):
+        parse_args([f"resume={tmp_path / 'r'}", "stop_after_s=-1"])
     # a run trained with controllers passed to runner.run: the CLI would rebuild other ones
     (tmp_path / "r" / "custom_parts.json").write_text("{}")
     with pytest.raises(ValueError, match="base controllers passed to runner.run.*from Python"):
