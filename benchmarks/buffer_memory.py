@@ -1,8 +1,10 @@
 """Replay-buffer bytes per transition, state and image policies, from the trainer's own state.
 
 Shapes come from `jax.eval_shape` of the trainer's init (nothing is allocated or compiled), so
-the figures are exactly what a run holds. "Largest buffer" is how many transitions of one seed
-fit in 80 GB (10^9 bytes) of card memory, ignoring the networks and the envs (small beside it).
+the figures are exactly what a run holds (for images: the frame slots, the ring of truncated
+episodes' last frames and the state transition), for the paper's image run (a buffer of 1e5 per
+seed, 100-step episodes). "Largest buffer" is how many transitions of one seed fit in 80 GB
+(10^9 bytes) of card memory, ignoring the networks and the envs (small beside it).
 
   python benchmarks/buffer_memory.py --out results/buffer_memory.json
 """
@@ -44,12 +46,14 @@ def main() -> None:
     for task in TASK_NAMES:
         for obs in ("state", "image"):
             cfg = resolve([f"task={task}", f"obs={obs}", f"image_size={args.image_size}",
-                           "total_steps=3200", "num_envs=32", "eval_every=3200"])
+                           "total_steps=400000", "agent.buffer_size=100000"])  # paper's image run
             ts = jax.eval_shape(make_train(cfg).init, jax.random.key(0))
             replay = ts.replay.replay if obs == "image" else ts.replay
             capacity = replay.data.obs.shape[0]
-            per = bytes_of(replay.data) / capacity
-            frames = bytes_of(replay.data.frames) / capacity if obs == "image" else 0
+            # the image buffer's ring of truncations' last frames counts too
+            last = bytes_of(ts.replay.last) if obs == "image" else 0
+            per = (bytes_of(replay.data) + last) / capacity
+            frames = (bytes_of(replay.data.frames) + last) / capacity if obs == "image" else 0
             rows.append({"task": task, "obs": obs, "bytes_per_transition": per,
                          "frame_bytes": frames, "largest_buffer_80gb": int(CARD_BYTES // per)})
             print(f"| {task} | {obs} | {per:,.0f} | {frames:,.0f} | {int(CARD_BYTES // per):,} |")

@@ -104,6 +104,12 @@ def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unrol
             "updates_per_s": round(num_seeds * num_updates / seconds)}
 
 
+def _part(name: str, seconds: float, compile_s: float) -> None:
+    # each part as it is timed, so a run stopped part-way still tells something
+    print(f"  {name}: {seconds:.3f} s per period (compile {compile_s:.1f} s)", file=sys.stderr,
+          flush=True)
+
+
 def period_split(task: str, num_seeds: int, overrides: tuple[str, ...] = ()) -> dict:
     cfg = resolve([f"task={task}", f"seeds={num_seeds}", *overrides, "eval_overlap=off"])
     env_only = dataclasses.replace(cfg, update_ratio=1e-9)  # 1 update per iteration
@@ -116,11 +122,13 @@ def period_split(task: str, num_seeds: int, overrides: tuple[str, ...] = ()) -> 
         state = jax.jit(jax.vmap(trainer.init))(seed_keys(c))
         seconds, compile_s = timed(jax.jit(jax.vmap(trainer.learn)), state)
         out[f"{name}_s"], out[f"{name}_compile_s"] = round(seconds, 3), round(compile_s, 1)
+        _part(name, seconds, compile_s)
         if name == "collect_and_update":
             params = state.agent.actor_params
             keys = jax.vmap(trainer.eval_key)(state)
             seconds, compile_s = timed(jax.jit(jax.vmap(trainer.score)), params, keys)
             out["eval_s"], out["eval_compile_s"] = round(seconds, 3), round(compile_s, 1)
+            _part("eval", seconds, compile_s)
     # the default on a GPU: the period's collecting also steps the last period's test episodes
     # (image runs always evaluate on their own)
     trainer = make_train(dataclasses.replace(cfg, eval_overlap="on"))
@@ -131,6 +139,7 @@ def period_split(task: str, num_seeds: int, overrides: tuple[str, ...] = ()) -> 
         seconds, compile_s = timed(jax.jit(jax.vmap(trainer.learn_overlapped)), state)
         out["overlapped_period_s"] = round(seconds, 3)
         out["overlapped_compile_s"] = round(compile_s, 1)
+        _part("overlapped_period", seconds, compile_s)
         period = seconds
     # every period alike, without the final test and compiling
     out["run_s_from_periods"] = round(cfg.num_evals * period, 1)

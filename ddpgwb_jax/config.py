@@ -80,7 +80,6 @@ class TrainConfig:
     demo_fraction: float = 0.125  # ddpgfd: share of every batch drawn from the demos
     obs: str = "state"  # what the actor sees: state (20-D) or image (two views + proprio)
     image_size: int = 128  # obs=image: height and width of each view in pixels
-    render_slots: int = 16  # obs=image: truncations per batch whose next frames are rendered
     agent: AgentConfig = AgentConfig()
 
     # Derived sizes: read-only, never written back.
@@ -161,8 +160,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown eval_overlap {cfg.eval_overlap!r}; valid: {', '.join(OVERLAP)}")
     if cfg.obs == "image" and cfg.algo != "ddpgwb":
         raise ValueError(f"obs=image runs with algo=ddpgwb only, not {cfg.algo}")
-    if cfg.image_size < 8 or cfg.render_slots < 1:
-        raise ValueError("image_size must be at least 8 and render_slots positive")
+    if cfg.image_size < 8:
+        raise ValueError(f"image_size must be at least 8, got {cfg.image_size}")
     if cfg.update_ratio <= 0 or cfg.stop_after < 0 or cfg.stop_after_s < 0 or cfg.seed < 0:
         raise ValueError("update_ratio must be positive; stop_after, stop_after_s and seed must "
                          "be >= 0")
@@ -232,7 +231,12 @@ def to_dict(cfg: TrainConfig) -> dict:
     return dataclasses.asdict(cfg)
 
 
+# keys of older saved configs that no longer change anything (dropped when read back)
+RETIRED = ("render_slots",)
+
+
 def from_dict(data: dict) -> TrainConfig:
-    """Inverse of `to_dict`."""
+    """Inverse of `to_dict` (also of older saved configs, without their RETIRED keys)."""
     agent = AgentConfig(**{**data["agent"], "controllers": tuple(data["agent"]["controllers"])})
-    return validate(TrainConfig(**{**data, "agent": agent}))
+    kept = {k: v for k, v in data.items() if k not in RETIRED}
+    return validate(TrainConfig(**{**kept, "agent": agent}))

@@ -272,13 +272,3 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
 
     return Renderer(render=render, segment=segment, cameras=tuple(cameras), height=height,
                     width=width)
-
-
-def render_from_qpos(mjx_model: mjx.Model, renderer: Renderer):
-    """`qpos [nq] -> frames`: the renderer's images of a configuration (forward kinematics only)."""
-
-    def render_qpos(qpos: jax.Array) -> jax.Array:
-        data = mjx.make_data(mjx_model).replace(qpos=qpos)
-        return renderer.render(mjx.kinematics(mjx_model, data))
-
-    return render_qpos

@@ -29,8 +29,8 @@ from ddpgwb_jax.buffer import ReplayState, make_buffer
 from ddpgwb_jax.config import TrainConfig
 from ddpgwb_jax.demos import make_demos
 from ddpgwb_jax.evaluation import Tally, evaluate
-from ddpgwb_jax.frame_buffer import make_frame_buffer
-from ddpgwb_jax.render import make_renderer, render_from_qpos
+from ddpgwb_jax.frame_buffer import last_capacity_for, make_frame_buffer
+from ddpgwb_jax.render import make_renderer
 from ddpgwb_jax.types import Transition
 
 
@@ -190,8 +190,9 @@ def make_train(cfg: TrainConfig, env=None,
         renderer = make_renderer(env.mj_model, height=cfg.image_size, width=cfg.image_size)
         render_data = renderer.render
         image_shape = (len(renderer.cameras), cfg.image_size, cfg.image_size, 3)
-        buffer = make_frame_buffer(cfg.buffer_capacity, cfg.agent.batch_size, cfg.num_envs,
-                                   render_from_qpos(env.mjx_model, renderer), cfg.render_slots)
+        buffer = make_frame_buffer(
+            cfg.buffer_capacity, cfg.agent.batch_size, cfg.num_envs,
+            last_capacity_for(cfg.buffer_capacity, cfg.num_envs, env.config.episode_length))
     else:
         image_shape = None
         buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size)
@@ -224,8 +225,7 @@ def make_train(cfg: TrainConfig, env=None,
             obs=env_state.obs[0], action=jnp.zeros(env.act_dim), reward=env_state.reward[0],
             terminated=env_state.terminated[0], truncated=env_state.truncated[0],
             next_obs=env_state.obs[0], t=env_state.t[0],
-            frames=frames[0] if image else None,
-            next_qpos=env_state.data.qpos[0] if image else None)
+            frames=frames[0] if image else None)
         zero = jnp.int32(0)
         demos = None if demo is None else demo.collect(key_demo, buffer.init(example))
         pending = None
@@ -286,17 +286,27 @@ def make_train(cfg: TrainConfig, env=None,
             ts = ts.replace(pending=jax.vmap(eval_reached)(p, reached))
         else:
             nxt = jax.vmap(env.step)(ts.env_state, actions)
+        done = nxt.terminated | nxt.truncated
+        fresh = jax.vmap(env.reset)(jax.random.split(key_reset, n_envs))
+        next_frames = fresh_frames = None
+        if image:  # s_{t+1} and the fresh episodes' first states, in one batch
+            both = jax.tree.map(lambda x, f: jnp.concatenate([x, f]), nxt.data, fresh.data)
+            rendered = jax.vmap(render_data)(both)
+            # the buffer keeps s_{t+1}'s frames where it truncated: the next slot shows the
+            # next episode's start
+            next_frames, fresh_frames = rendered[:n_envs], rendered[n_envs:]
         transition = Transition(obs=ts.env_state.obs, action=stored, reward=nxt.reward,
                                 terminated=nxt.terminated, truncated=nxt.truncated,
                                 next_obs=nxt.obs, t=ts.env_state.t, frames=ts.frames,
-                                next_qpos=nxt.data.qpos if image else None)
+                                next_frames=next_frames)
         # Reset fully where an episode ended; the transition above keeps the true next state.
-        done = nxt.terminated | nxt.truncated
-        fresh = jax.vmap(env.reset)(jax.random.split(key_reset, n_envs))
-        env_state = jax.tree.map(
-            lambda f, x: jnp.where(done.reshape(-1, *([1] * (x.ndim - 1))), f, x), fresh, nxt)
-        # One render per env step: of the state each env acts from next (fresh where reset).
-        frames = jax.vmap(render_data)(env_state.data) if image else None
+
+        def where_done(f, x):
+            return jnp.where(done.reshape(-1, *([1] * (x.ndim - 1))), f, x)
+
+        env_state = jax.tree.map(where_done, fresh, nxt)
+        # the frames each env acts from next: s_{t+1}'s, or the fresh episode's where reset
+        frames = where_done(fresh_frames, next_frames) if image else None
         ts = ts.replace(env_state=env_state, frames=frames, key=key,
                         env_steps=ts.env_steps + n_envs, episodes=ts.episodes + jnp.sum(done),
                         successes=ts.successes + jnp.sum(done & nxt.success))

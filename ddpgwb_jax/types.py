@@ -16,7 +16,7 @@ class Transition(NamedTuple):
     next_obs: jax.Array  # [obs_dim] s_{t+1}, the true next state (never a reset state)
     t: jax.Array | None = None  # [] int32 step of s_t in its episode (HER finds futures by it)
     # Image policies only (see ddpgwb_jax.frame_buffer): uint8 [views, H, W, 3] frames of s_t and
-    # s_{t+1}, and the configuration at s_{t+1} to render it where no stored frame shows it.
+    # s_{t+1}, and, in the buffer, the int32 slot of a truncated transition's s_{t+1} frames.
     frames: jax.Array | None = None
     next_frames: jax.Array | None = None
-    next_qpos: jax.Array | None = None
+    next_slot: jax.Array | None = None

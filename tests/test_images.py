@@ -7,7 +7,7 @@ import pytest
 
 from ddpgwb_jax import config
 from ddpgwb_jax.agent.networks import ImageActor, spatial_softmax
-from ddpgwb_jax.frame_buffer import make_frame_buffer
+from ddpgwb_jax.frame_buffer import last_capacity_for, make_frame_buffer
 from ddpgwb_jax.training import make_train
 from ddpgwb_jax.types import Transition
 
@@ -27,57 +27,88 @@ def _frame_id(frames):
     return f[..., 0, 0, 0, 0] + 256 * f[..., 0, 0, 0, 1]
 
 
-def _stream(num_envs, steps, seed=0):
-    """Blocks of transitions of a fake env whose state ids are unique; random episode ends.
+def _stream(num_envs, steps, seed=0, episode_length=None):
+    """Blocks of transitions of a fake env whose state ids are unique; episode ends at random
+    (30% per step) or, with `episode_length`, truncations at that length and random
+    terminations (10% per step).
 
     Returns a list of (items, head) to add: obs / next_obs hold the state ids; the frames of a
-    transition show its obs id; next_qpos holds the id of the true next state.
+    transition show its obs id, its next_frames the id of the true next state.
     """
     rng = np.random.default_rng(seed)
     next_id = num_envs
     current = np.arange(num_envs)
+    t = rng.integers(0, episode_length or 1, num_envs)  # steps into the episode
     blocks = []
     for _ in range(steps):
         nxt = np.arange(next_id, next_id + num_envs)
         next_id += num_envs
-        ends = rng.random(num_envs) < 0.3
-        terminated = ends & (rng.random(num_envs) < 0.5)
+        t = t + 1
+        if episode_length is None:
+            ends = rng.random(num_envs) < 0.3
+            terminated = ends & (rng.random(num_envs) < 0.5)
+        else:
+            terminated = rng.random(num_envs) < 0.1
+            ends = terminated | (t >= episode_length)
         truncated = ends & ~terminated
         items = Transition(
             obs=jnp.asarray(current, jnp.float32)[:, None], action=jnp.zeros((num_envs, 1)),
             reward=jnp.zeros(num_envs), terminated=jnp.asarray(terminated),
             truncated=jnp.asarray(truncated), next_obs=jnp.asarray(nxt, jnp.float32)[:, None],
-            frames=_frame(current), next_qpos=jnp.asarray(nxt, jnp.float32)[:, None])
+            frames=_frame(current), next_frames=_frame(nxt))
         reset = np.arange(next_id, next_id + num_envs)
         next_id += num_envs
         current = np.where(ends, reset, nxt)
+        t = np.where(ends, 0, t)
         blocks.append((items, _frame(current)))
     return blocks
+
+
+def _check_next_frames(buf, blocks, capacity, draws=5):
+    state = buf.init(jax.tree.map(lambda x: x[0], blocks[0][0]))
+    add, sample = jax.jit(buf.add), jax.jit(buf.sample)
+    for items, head in blocks:
+        state = add(state, items, head)
+    assert int(state.size) == min(len(blocks) * blocks[0][0].obs.shape[0], capacity)
+    truncations = 0
+    for i in range(draws):
+        b = sample(state, jax.random.key(i))
+        assert b.next_slot is None
+        np.testing.assert_array_equal(_frame_id(b.frames), np.asarray(b.obs[:, 0]))
+        live = ~np.asarray(b.terminated)  # after a termination no bootstrap reads s_{t+1}
+        assert live.sum() > 3
+        truncations += int(np.sum(np.asarray(b.truncated) & live))
+        np.testing.assert_array_equal(_frame_id(b.next_frames)[live],
+                                      np.asarray(b.next_obs[live, 0]))
+    assert truncations > 0  # the last-frame ring was read
 
 
 @pytest.mark.parametrize("steps", [3, 11])  # before and after the ring wraps (capacity 8 x 3)
 def test_frame_buffer_next_frames_are_true_next_states(steps):
     num_envs, batch = 3, 16
-    render_qpos = lambda q: _frame(q[0].astype(jnp.int32))  # noqa: E731
-    buf = make_frame_buffer(25, batch, num_envs, render_qpos, render_slots=batch)
+    buf = make_frame_buffer(25, batch, num_envs, last_capacity=24)  # any row may truncate
     assert buf.capacity == 24
-    blocks = _stream(num_envs, steps)
-    state = buf.init(jax.tree.map(lambda x: x[0], blocks[0][0]))
-    add, sample = jax.jit(buf.add), jax.jit(buf.sample)
-    for items, head in blocks:
-        state = add(state, items, head)
-    assert int(state.size) == min(steps * num_envs, 24)
-    for i in range(5):
-        b = sample(state, jax.random.key(i))
-        np.testing.assert_array_equal(_frame_id(b.frames), np.asarray(b.obs[:, 0]))
-        live = ~np.asarray(b.terminated)  # after a termination no bootstrap reads s_{t+1}
-        assert live.sum() > 3
-        np.testing.assert_array_equal(_frame_id(b.next_frames)[live],
-                                      np.asarray(b.next_obs[live, 0]))
+    _check_next_frames(buf, _stream(num_envs, steps), 24)
+
+
+def test_last_frame_ring_sized_by_episode_length_keeps_every_live_one():
+    # episodes of 5 steps, both rings wrapped many times; the last-frame ring holds 60 // 5 + 4
+    num_envs, capacity, length = 4, 60, 5
+    ring = last_capacity_for(capacity, num_envs, length)
+    assert ring == 16
+    blocks = _stream(num_envs, 80, seed=1, episode_length=length)
+    _check_next_frames(make_frame_buffer(capacity, 32, num_envs, ring), blocks, capacity, 10)
+    # a ring of half the live truncations: some of them read a newer episode's last frame
+    window = [items for items, _ in blocks[-capacity // num_envs:]]
+    live = sum(int(np.sum(np.asarray(x.truncated & ~x.terminated))) for x in window)
+    assert 4 < live <= ring
+    short = make_frame_buffer(capacity, 32, num_envs, live // 2)
+    with pytest.raises(AssertionError):
+        _check_next_frames(short, blocks, capacity, 10)
 
 
 def test_frame_buffer_rejects_partial_blocks():
-    buf = make_frame_buffer(12, 4, 3, lambda q: _frame(0))
+    buf = make_frame_buffer(12, 4, 3, last_capacity=12)
     items, head = _stream(3, 1)[0]
     state = buf.init(jax.tree.map(lambda x: x[0], items))
     with pytest.raises(ValueError, match="whole blocks"):
@@ -115,7 +146,7 @@ def test_one_image_training_period():
     cfg = config.resolve(["obs=image", "image_size=16", "num_envs=2", "collect_steps=2",
                           "total_steps=40", "eval_every=20", "eval_episodes=2", "test_episodes=2",
                           "agent.batch_size=8", "agent.hidden=16", "episode_length=6",
-                          "render_slots=4", "warmup_ramp=false"])
+                          "warmup_ramp=false"])
     trainer = make_train(cfg)
     ts = jax.jit(trainer.init)(jax.random.key(0))
     assert ts.frames.shape == (2, 2, 16, 16, 3) and ts.frames.dtype == jnp.uint8

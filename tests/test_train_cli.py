@@ -19,6 +19,10 @@ def test_preset_first_then_overrides_whatever_the_order():
     assert cfg.agent == AgentConfig(bc_lambda=0.05, controllers=("base0", "base1"),
                                     target_actor=False)
     assert from_dict(json.loads(json.dumps(to_dict(cfg)))) == cfg
+    # a config saved before a key was retired reads back without it
+    assert from_dict({**json.loads(json.dumps(to_dict(cfg))), "render_slots": 16}) == cfg
+    with pytest.raises(TypeError):  # any other unknown key is an error
+        from_dict({**to_dict(cfg), "render_slot": 16})
 
 
 def test_derived_sizes_follow_the_paper_schedule():
