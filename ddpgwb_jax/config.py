@@ -68,8 +68,9 @@ class TrainConfig:
     eval_overlap: str = "auto"  # auto, on or off (obs=image always evaluates on its own)
     checkpoint_every: int = 10  # evaluations between checkpoints (and always at the end)
     stop_after: int = 0  # stop (checkpointed) after this many evaluations; 0: run to the end
-    # stop (checkpointed) where one more period might end later than this many seconds after
-    # this session's start (compiling included; the final test is not split); 0: no limit
+    # stop (checkpointed) before this many seconds of this session (compiling included): at
+    # the first period after which two more and a checkpoint might not fit (the final test is
+    # not split); 0: no limit
     stop_after_s: float = 0.0
     run_dir: str = ""  # where results go; default runs/<task>-<algo>-<time>
     resume: str = ""  # a run directory to continue
