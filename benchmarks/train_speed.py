@@ -172,6 +172,11 @@ def main() -> None:
         if p not in PRECISIONS:
             parser.error(f"unknown precision {p!r}; valid: {', '.join(PRECISIONS)} (jax's "
                          "'bfloat16' lowers float32 matmuls exactly as 'default' does)")
+    if args.split:
+        try:  # a bad task or override fails here, before any compiling
+            resolve([f"task={args.task}", *args.set])
+        except ValueError as err:
+            parser.error(str(err))
     seeds = [int(s) for s in args.seeds.split(",")]
     path = Path(args.out)
     doc = json.loads(path.read_text()) if path.exists() else {}

@@ -36,3 +36,12 @@ def test_unknown_precision_is_one_line_and_writes_nothing(tmp_path):
     assert proc.returncode == 2
     assert "unknown precision 'bfloat16'" in proc.stderr and "float32" in proc.stderr
     assert not out.exists()
+
+
+def test_split_with_a_bad_override_is_one_line_and_writes_nothing(tmp_path):
+    out = tmp_path / "speed.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "train_speed.py"),
+                           "--split", "--seeds", "1", "--set", "obs=imag", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "obs" in proc.stderr.splitlines()[-1]
+    assert "Traceback" not in proc.stderr and not out.exists()
