@@ -4,6 +4,7 @@
   python benchmarks/train_speed.py --seeds 64 --unroll 1,4       # the update scan unrolled
   python benchmarks/train_speed.py --seeds 64 --precision default,float32    # matmul precision
   python benchmarks/train_speed.py --split --task stacking --seeds 5
+  python benchmarks/train_speed.py --seeds 5 --updates 100 --image-dtype float32,bfloat16
   python benchmarks/train_speed.py --split --seeds 5 --set obs=image update_ratio=0.5 \
       agent.buffer_size=100000 total_steps=400000            # an image run's period
 
@@ -33,7 +34,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from ddpgwb_jax.buffer import make_buffer  # noqa: E402
-from ddpgwb_jax.config import AgentConfig, resolve  # noqa: E402
+from ddpgwb_jax.config import IMAGE_DTYPES, AgentConfig, resolve  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
@@ -104,6 +105,46 @@ def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unrol
             "updates_per_s": round(num_seeds * num_updates / seconds)}
 
 
+def image_update_rate(num_seeds: int, num_updates: int, dtype: str = "float32",
+                      size: int = 128) -> dict:
+    """Updates/s of the image agent's update (CNN actor, state critic) over vmapped seeds.
+
+    Each seed updates on its own fixed batch of 256 random transitions with random uint8 frames
+    (two views of `size` x `size`): the networks' work of a training update, without the
+    buffer's gather of the frames.
+    """
+    cfg = resolve(["obs=image", f"image_size={size}", f"agent.image_dtype={dtype}"])
+    env = make_env("stacking")
+    shape = (2, size, size, 3)
+    agent = agent_for(cfg, env, [make_controller("stacking")], image_shape=shape)
+    n = cfg.agent.batch_size
+
+    def setup(key):
+        k_agent, k_data, k_frames = jax.random.split(key, 3)
+        leaves = jax.random.uniform(k_data, (n, 20 + 5 + 20))
+        frames = jax.random.randint(k_frames, (2, n, *shape), 0, 256).astype(jnp.uint8)
+        batch = Transition(obs=leaves[:, :20], action=leaves[:, 20:25] * 2 - 1,
+                           reward=(leaves[:, 0] > 0.9).astype(jnp.float32),
+                           terminated=leaves[:, 1] > 0.9, truncated=leaves[:, 2] > 0.99,
+                           next_obs=leaves[:, 25:], frames=frames[0], next_frames=frames[1])
+        return agent.init(k_agent), batch
+
+    def run(agent_state, batch):
+        def body(agent_state, _):
+            agent_state, metrics = agent.update(agent_state, batch)
+            return agent_state, metrics["critic_loss"]
+
+        agent_state, losses = jax.lax.scan(body, agent_state, None, length=num_updates)
+        return agent_state, losses[-1]
+
+    state = jax.jit(jax.vmap(setup))(seed_keys(dataclasses.replace(cfg, seeds=num_seeds)))
+    seconds, compile_s = timed(jax.jit(jax.vmap(run)), *state)
+    return {"obs": "image", "image_size": size, "image_dtype": dtype, "seeds": num_seeds,
+            "updates_per_seed": num_updates, "seconds": round(seconds, 3),
+            "compile_s": round(compile_s, 1),
+            "updates_per_s": round(num_seeds * num_updates / seconds)}
+
+
 def _part(name: str, seconds: float, compile_s: float) -> None:
     # each part as it is timed, so a run stopped part-way still tells something
     print(f"  {name}: {seconds:.3f} s per period (compile {compile_s:.1f} s)", file=sys.stderr,
@@ -163,6 +204,10 @@ def main() -> None:
                         help="comma-separated float32 matmul precisions to compare: "
                              + ", ".join(PRECISIONS))
     parser.add_argument("--split", action="store_true", help="time one period's parts instead")
+    parser.add_argument("--image-dtype", default="",
+                        help="time the image agent's update instead, with these comma-separated "
+                             "CNN compute dtypes (float32, bfloat16)")
+    parser.add_argument("--image-size", type=int, default=128)
     parser.add_argument("--task", default="stacking")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                         help="--split: training overrides of the timed run (e.g. obs=image)")
@@ -172,6 +217,9 @@ def main() -> None:
         if p not in PRECISIONS:
             parser.error(f"unknown precision {p!r}; valid: {', '.join(PRECISIONS)} (jax's "
                          "'bfloat16' lowers float32 matmuls exactly as 'default' does)")
+    for d in filter(None, args.image_dtype.split(",")):
+        if d not in IMAGE_DTYPES:
+            parser.error(f"unknown image dtype {d!r}; valid: {', '.join(IMAGE_DTYPES)}")
     if args.split:
         try:  # a bad task or override fails here, before any compiling
             resolve([f"task={args.task}", *args.set])
@@ -199,6 +247,20 @@ def main() -> None:
                   f"{r['separate_period_s']} | {r.get('overlapped_period_s', '-')} | "
                   f"{r['env_steps_per_s']:,} | {r['updates_per_s']:,} | {r['evaluations']} | "
                   f"{r['run_s_from_periods']:,} |", flush=True)
+    elif args.image_dtype:
+        print("| seeds | image | CNN dtype | updates/seed | s | updates/s (all seeds) |")
+        print("|---|---|---|---|---|---|")
+        rows = []
+        for s in seeds:
+            for d in args.image_dtype.split(","):
+                r = image_update_rate(s, args.updates, d, args.image_size)
+                rows.append(r)
+                print(f"| {s} | 2 x {r['image_size']}^2 | {d} | {r['updates_per_seed']} | "
+                      f"{r['seconds']} | {r['updates_per_s']:,} |", flush=True)
+        new = {(r["seeds"], r["image_size"], r["image_dtype"]) for r in rows}
+        entry["image_updates"] = [
+            r for r in entry.get("image_updates", [])
+            if (r["seeds"], r["image_size"], r["image_dtype"]) not in new] + rows
     else:
         print("| seeds | unroll | precision | updates/seed | s | updates/s (all seeds) |")
         print("|---|---|---|---|---|---|")

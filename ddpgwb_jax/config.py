@@ -13,6 +13,7 @@ from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES
 ALGOS = ("ddpgwb", "ddpgfd", "residual", "her")
 OBS_KINDS = ("state", "image")
 OVERLAP = ("auto", "on", "off")
+IMAGE_DTYPES = ("float32", "bfloat16")
 PRESETS = ("fast", "wide", "paper", "quick")
 
 
@@ -43,6 +44,7 @@ class AgentConfig:
     # Network inputs (not in the paper, which feeds the raw 20-D state; false/false gives that):
     obs_norm: bool = True  # scale the state inputs by the env's fixed centre and spread
     rel_features: bool = True  # also feed the env's hand-to-object, object-to-target offsets
+    image_dtype: str = "float32"  # obs=image: compute dtype of the CNN (float32 or bfloat16)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,7 +68,9 @@ class TrainConfig:
     # Step the evaluation episodes of a period's actor in one batch with the next period's
     # training envs (same outcomes, fewer sequential steps); auto: on GPU/TPU, off on the CPU.
     eval_overlap: str = "auto"  # auto, on or off (obs=image always evaluates on its own)
-    checkpoint_every: int = 10  # evaluations between checkpoints (and always at the end)
+    # evaluations between checkpoints (and always at the end); 0: none, the run cannot be
+    # resumed, and one stopped by stop_after / stop_after_s ends with its final test
+    checkpoint_every: int = 10
     stop_after: int = 0  # stop (checkpointed) after this many evaluations; 0: run to the end
     # stop (checkpointed) before this many seconds of this session (compiling included): at
     # the first period after which two more and a checkpoint might not fit (the final test is
@@ -143,7 +147,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown controller {bad[0]!r}; valid controllers: "
                          f"{', '.join(CONTROLLER_VARIANTS)}")
     positive = ["seeds", "total_steps", "num_envs", "collect_steps", "episode_length", "eval_every",
-                "eval_episodes", "test_episodes", "checkpoint_every", "demo_episodes",
+                "eval_episodes", "test_episodes", "demo_episodes",
                 "demo_attempts"]
     for name in positive:
         if getattr(cfg, name) < 1:
@@ -161,8 +165,14 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown eval_overlap {cfg.eval_overlap!r}; valid: {', '.join(OVERLAP)}")
     if cfg.obs == "image" and cfg.algo != "ddpgwb":
         raise ValueError(f"obs=image runs with algo=ddpgwb only, not {cfg.algo}")
+    if cfg.agent.image_dtype not in IMAGE_DTYPES:
+        raise ValueError(f"unknown agent.image_dtype {cfg.agent.image_dtype!r}; valid: "
+                         f"{', '.join(IMAGE_DTYPES)}")
     if cfg.image_size < 8:
         raise ValueError(f"image_size must be at least 8, got {cfg.image_size}")
+    if cfg.checkpoint_every < 0:
+        raise ValueError(f"checkpoint_every must be >= 0 (0: no checkpoints), got "
+                         f"{cfg.checkpoint_every}")
     if cfg.update_ratio <= 0 or cfg.stop_after < 0 or cfg.stop_after_s < 0 or cfg.seed < 0:
         raise ValueError("update_ratio must be positive; stop_after, stop_after_s and seed must "
                          "be >= 0")

@@ -105,7 +105,8 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
 
     Returns:
       The summary dict, or None when the run stopped early, checkpointed, at `cfg.stop_after`
-      evaluations or before `cfg.stop_after_s` seconds.
+      evaluations or before `cfg.stop_after_s` seconds. With `cfg.checkpoint_every` 0 a run
+      that stops early is tested and summarised instead (the summary's `stopped_early`).
     """
     trainer = make_train(cfg, env, controllers)
     shard = seed_sharding(cfg)  # every array below has the seed axis first
@@ -149,6 +150,9 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     start_wall = t0  # wall-clock counts from this process start, plus earlier sessions
 
     stop = min(cfg.num_evals, cfg.stop_after) if cfg.stop_after else cfg.num_evals
+    # checkpoint_every=0: no checkpoints (a state too big to save); a run stopped early then
+    # ends like a finished one, with the final test of its best parameters so far
+    saving = cfg.checkpoint_every > 0
     bar = _progress(cfg, evals_done) if main else None
     if overlap:
         record_pending_fn = jax.jit(jax.vmap(trainer.record_pending), donate_argnums=0,
@@ -194,7 +198,7 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
         period_s, t_period = now - t_period, now
         if evals_done < stop and _out_of_time(cfg, now - t0, period_s, save_s):
             stop = evals_done
-        if since_ckpt >= cfg.checkpoint_every or evals_done == stop:
+        if evals_done == stop or (saving and since_ckpt >= cfg.checkpoint_every):
             for i in range(pending):
                 state, rec = record_pending_fn(state, score_c(*oldest_fn(state)))
                 write_rows(rec, evals_done - pending + 1 + i)
@@ -202,14 +206,15 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
             timings["train_s"] += time.perf_counter() - t_loop
             t_loop = time.perf_counter()
             wall = elapsed + time.perf_counter() - start_wall
-            checkpoint.save(run_dir / CHECKPOINT, state,
-                            {"evals": evals_done, "wall_s": wall, "timings": timings})
+            if saving:
+                checkpoint.save(run_dir / CHECKPOINT, state,
+                                {"evals": evals_done, "wall_s": wall, "timings": timings})
             since_ckpt = 0
             t_period = time.perf_counter()
             save_s = t_period - t_loop
     if bar is not None:
         bar.close()
-    if evals_done < cfg.num_evals:
+    if evals_done < cfg.num_evals and saving:
         return None
 
     t_test = time.perf_counter()
@@ -218,7 +223,7 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     test = distributed.to_host(jax.vmap(trainer.test_record)(state, sums)._asdict())
     timings["test_s"] += time.perf_counter() - t_test
     wall = elapsed + time.perf_counter() - start_wall
-    summary = _summary(cfg, test, timings, wall, command, shard.mesh.devices.size)
+    summary = _summary(cfg, test, timings, wall, command, shard.mesh.devices.size, evals_done)
     # the best actor of every seed, for `python -m ddpgwb_jax.evaluate policy=<run dir>`
     checkpoint.save(run_dir / POLICY_FILE, state.best_actor_params, {"seeds": cfg.seeds})
     if main:
@@ -256,7 +261,7 @@ def _progress(cfg: TrainConfig, evals_done: int):
 
 
 def _summary(cfg: TrainConfig, test: dict, timings: dict, wall: float, command: str,
-             devices: int) -> dict:
+             devices: int, evals_done: int) -> dict:
     seeds = []
     for i in range(cfg.seeds):
         seeds.append({
@@ -268,13 +273,13 @@ def _summary(cfg: TrainConfig, test: dict, timings: dict, wall: float, command: 
             "train_success": round(float(test["train_success"][i]), 4),
             "wall_s": round(wall, 1),  # seeds run together in one program
         })
-    return {
+    doc = {
         "card": distributed.card(),
         "date": datetime.date.today().isoformat(),
         "command": command,
         "task": cfg.task,
         "algo": cfg.algo,
-        "env_steps_per_seed": cfg.num_evals * cfg.steps_per_eval,
+        "env_steps_per_seed": evals_done * cfg.steps_per_eval,
         "test_episodes": cfg.test_episodes,
         "test_success_mean": round(float(np.mean(test["success"])), 4),
         "train_success_mean": round(float(np.mean(test["train_success"])), 4),
@@ -283,3 +288,7 @@ def _summary(cfg: TrainConfig, test: dict, timings: dict, wall: float, command: 
         "timings_s": {k: round(v, 1) for k, v in timings.items()},
         "seeds": seeds,
     }
+    if evals_done < cfg.num_evals:  # stopped early without checkpoints (checkpoint_every=0)
+        doc["stopped_early"] = {"evaluations": evals_done, "of": cfg.num_evals,
+                                "planned_env_steps_per_seed": cfg.num_evals * cfg.steps_per_eval}
+    return doc

@@ -84,6 +84,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"stopped after {done} of {cfg.num_evals} evaluations; continue with "
               f"resume={run_dir}")
         return 0
+    if "stopped_early" in summary:
+        early = summary["stopped_early"]
+        print(f"stopped after {early['evaluations']} of {early['of']} evaluations without "
+              "checkpoints (checkpoint_every=0); tested the best parameters so far")
     print(json.dumps({k: summary[k] for k in ("test_success_mean", "wall_s")}))
     print(f"wrote {run_dir / 'summary.json'}")
     return 0

@@ -142,6 +142,25 @@ def test_image_actor_shapes_and_range():
     np.testing.assert_allclose(net.apply(params, frames, obs.at[:, 8:].set(5.0)), out)
 
 
+def test_bfloat16_convolutions_keep_float32_parameters_and_close_outputs():
+    frames = jnp.asarray(np.random.default_rng(1).integers(0, 255, (4, 2, 20, 20, 3)), jnp.uint8)
+    obs = jnp.ones((4, 20))
+    f32, b16 = ImageActor(act_dim=5, hidden=(32, 32)), ImageActor(act_dim=5, hidden=(32, 32),
+                                                                  dtype="bfloat16")
+    params = f32.init(jax.random.key(0), frames[0], obs[0])
+    # the same parameters (float32 in both), so the two differ only by the convolutions' rounding
+    assert jax.tree.map(jnp.shape, b16.init(jax.random.key(0), frames[0], obs[0])) == \
+        jax.tree.map(jnp.shape, params)
+    assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(
+        b16.init(jax.random.key(0), frames[0], obs[0])))
+    out, out16 = f32.apply(params, frames, obs), b16.apply(params, frames, obs)
+    assert out16.dtype == jnp.float32
+    assert 0 < float(jnp.abs(out - out16).max()) < 0.02
+    grads = jax.grad(lambda p: b16.apply(p, frames, obs).sum())(params)
+    assert all(g.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(g)))
+               for g in jax.tree.leaves(grads))
+
+
 def test_one_image_training_period():
     cfg = config.resolve(["obs=image", "image_size=16", "num_envs=2", "collect_steps=2",
                           "total_steps=40", "eval_every=20", "eval_episodes=2", "test_episodes=2",

@@ -117,6 +117,22 @@ def test_a_time_limit_stops_checkpointed_and_each_session_has_its_own(tmp_path):
                {k: v for k, v in b.items() if k != "wall_s"}
 
 
+def test_without_checkpoints_a_stopped_run_is_tested_on_its_best_so_far(tmp_path):
+    cfg = dataclasses.replace(CFG, checkpoint_every=0, stop_after=2)
+    summary = run(cfg, tmp_path / "r", env=ToyEnv(), controllers=CONTROLLERS)
+    assert not (tmp_path / "r" / "checkpoint.msgpack").exists()
+    assert summary["stopped_early"] == {"evaluations": 2, "of": CFG.num_evals,
+                                        "planned_env_steps_per_seed": CFG.total_steps}
+    assert summary["env_steps_per_seed"] == 2 * CFG.steps_per_eval
+    assert json.loads((tmp_path / "r" / "summary.json").read_text()) == summary
+    rows = [json.loads(ln) for ln in (tmp_path / "r" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["eval"] for r in rows] == [1, 2]
+    # the tested parameters are the best of the two periods run
+    assert summary["seeds"][0]["best_eval_success"] == pytest.approx(
+        max(r["eval_success"] for r in rows), abs=1e-4)
+    assert 0 <= summary["seeds"][0]["test_success"] <= 1
+
+
 def test_the_warm_up_ramp_limits_early_updates():
     cfg = dataclasses.replace(CFG, total_steps=400, eval_every=40)  # 1 iteration per period
     out = compiled_train(cfg)(seed_keys(cfg))

@@ -52,6 +52,9 @@ def test_derived_sizes_follow_the_paper_schedule():
         (["test_episodes=150"], "must be a multiple of eval_episodes"),
         (["stacking"], "expected key=value"),
         (["eval_overlap=maybe"], "unknown eval_overlap 'maybe'; valid: auto, on, off"),
+        (["checkpoint_every=-1"], r"checkpoint_every must be >= 0 \(0: no checkpoints\)"),
+        (["obs=image", "agent.image_dtype=float16"],
+         "unknown agent.image_dtype 'float16'; valid: float32, bfloat16"),
     ],
 )
 def test_bad_arguments_name_the_valid_choices(argv, message):

@@ -134,7 +134,8 @@ def make_agent(
         actor = Actor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden),
                       zero_output=algo == "residual")
     else:
-        actor = ImageActor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden))
+        actor = ImageActor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden),
+                           dtype=cfg.image_dtype)
 
     def pi(actor_params, net_obs: jax.Array, frames: jax.Array | None) -> jax.Array:
         """mu from the network's input: the state (with HER's goal), or frames + proprio."""

@@ -69,21 +69,27 @@ class ImageActor(nn.Module):
     Each view goes through 3 conv layers (3x3, stride 1, `channels` filters, ReLU), then a
     channel-wise spatial softmax gives 2 * channels keypoint coordinates; the views' keypoints and
     the proprioception feed the same MLP as the state actor.
+
+    `dtype` is the convolutions' compute dtype (their parameters stay float32); bfloat16 halves
+    the memory traffic of the activations, which sets the CNN's speed on a GPU. The keypoints and
+    the MLP are always float32.
     """
 
     act_dim: int = 5
     hidden: Sequence[int] = (256, 256)
     channels: int = 8
     proprio_dim: int = 8  # leading entries of the state observation: hand pose, opening, force
+    dtype: str = "float32"  # compute dtype of the convolutions: float32 or bfloat16
 
     @nn.compact
     def __call__(self, frames: jax.Array, obs: jax.Array) -> jax.Array:
         """frames: uint8 [..., V, H, W, 3]; obs: [..., obs_dim] (its proprioception is used)."""
         *lead, v, h, w, _ = frames.shape
-        x = frames.reshape(-1, h, w, 3).astype(jnp.float32) / 255.0
+        dtype = jnp.dtype(self.dtype)
+        x = frames.reshape(-1, h, w, 3).astype(dtype) / jnp.asarray(255, dtype)
         for _ in range(3):
-            x = nn.relu(nn.Conv(self.channels, (3, 3), strides=1, padding="VALID")(x))
-        keypoints = spatial_softmax(x).reshape(*lead, v * 2 * self.channels)
+            x = nn.relu(nn.Conv(self.channels, (3, 3), strides=1, padding="VALID", dtype=dtype)(x))
+        keypoints = spatial_softmax(x.astype(jnp.float32)).reshape(*lead, v * 2 * self.channels)
         x = jnp.concatenate([keypoints, obs[..., : self.proprio_dim]], axis=-1)
         for size in self.hidden:
             x = nn.relu(nn.Dense(size)(x))
