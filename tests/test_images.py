@@ -1,5 +1,6 @@
 """Image policies: frame buffer bookkeeping, spatial-softmax keypoints, image actor, train step."""
 
+import flax.linen
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -140,6 +141,46 @@ def test_image_actor_shapes_and_range():
     assert out.shape == (4, 5) and bool(jnp.all(jnp.abs(out) < 1))
     # only the proprioception part of the state reaches the actor
     np.testing.assert_allclose(net.apply(params, frames, obs.at[:, 8:].set(5.0)), out)
+
+
+def test_the_actor_convolution_is_flax_conv_with_a_vmap_over_kernels_that_loops():
+    from ddpgwb_jax.agent.networks import Conv, _conv, conv3x3
+
+    x = jax.random.normal(jax.random.key(0), (4, 10, 10, 3))
+    ref, ours = flax.linen.Conv(8, (3, 3), padding="VALID"), Conv(8)
+    params = ref.init(jax.random.key(1), x)
+    mine = ours.init(jax.random.key(1), x)  # the same parameters from the same key
+    assert jax.tree.structure(mine) == jax.tree.structure(params)
+    for a, b in zip(jax.tree.leaves(mine), jax.tree.leaves(params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(ours.apply(params, x), ref.apply(params, x))
+
+    kernels = jax.random.normal(jax.random.key(2), (5, 3, 3, 3, 8))  # one per seed
+    xs = jax.random.normal(jax.random.key(3), (5, 4, 10, 10, 3))
+
+    def loss(conv):
+        return lambda k, x: (jnp.sin(conv(x, k)) ** 2).sum()
+
+    plain = jax.vmap(jax.grad(loss(_conv), (0, 1)))
+    for input_grad in (True, False):
+        looped = jax.vmap(jax.grad(loss(lambda x, k, g=input_grad: conv3x3(x, k, g)), (0, 1)))
+        (dk, dx), (dk_ref, dx_ref) = looped(kernels, xs), plain(kernels, xs)
+        # (the sums run in another order: rounding of ~1e-5 of the largest entry)
+        np.testing.assert_allclose(dk, dk_ref, atol=1e-4 * float(jnp.abs(dk_ref).max()))
+        if input_grad:
+            np.testing.assert_allclose(dx, dx_ref, atol=1e-4 * float(jnp.abs(dx_ref).max()))
+        else:
+            assert not np.any(np.asarray(dx))
+        # the seeds' gradient is a loop of ungrouped convolutions, not XLA's grouped one
+        text = str(jax.make_jaxpr(looped)(kernels, xs))
+        assert "scan" in text and "group_count=5" not in text
+    assert "group_count=5" in str(jax.make_jaxpr(plain)(kernels, xs))  # what it avoids
+    # one kernel for a batch of images (e.g. all envs of a seed): same values either way
+    np.testing.assert_allclose(jax.vmap(conv3x3, (0, None))(xs, kernels[0]),
+                               jax.vmap(_conv, (0, None))(xs, kernels[0]), atol=1e-4)
+    g = jax.vmap(jax.grad(loss(conv3x3)), (None, 0))(kernels[0], xs)  # per entry, not summed
+    np.testing.assert_allclose(g, jax.vmap(jax.grad(loss(_conv)), (None, 0))(kernels[0], xs),
+                               atol=1e-4 * float(jnp.abs(g).max()))
 
 
 def test_bfloat16_convolutions_keep_float32_parameters_and_close_outputs():

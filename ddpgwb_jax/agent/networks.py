@@ -3,11 +3,96 @@
 The critic ends in a sigmoid because with a 0/1 success reward every return lies in [0, 1].
 """
 
+import functools
 from collections.abc import Sequence
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+from jax import lax
+
+_NHWC = ("NHWC", "HWIO", "NHWC")
+
+
+def _conv(x: jax.Array, kernel: jax.Array) -> jax.Array:
+    return lax.conv_general_dilated(x, kernel, (1, 1), "VALID", dimension_numbers=_NHWC)
+
+
+def _conv_grads(input_grad: bool, x: jax.Array, kernel: jax.Array, g: jax.Array):
+    _, vjp = jax.vjp(_conv, x, kernel)
+    dx, dkernel = vjp(g)
+    return (dx if input_grad else jnp.zeros_like(x)), dkernel
+
+
+def _one_kernel_per_entry(fun, fold):
+    """`fun(x, kernel, *rest)` whose vmap loops over the entries when each has its own kernel.
+
+    Vmapping a convolution over its kernel (one per seed) gives a grouped convolution, whose
+    gradient XLA:GPU computes ~20x slower than the seeds' convolutions one after another. So:
+    a batched kernel runs `lax.map` over the batch; an unbatched one folds the batch into the
+    images where `fold` (the forward pass) and maps otherwise (gradients are per entry).
+    """
+    fun = jax.custom_batching.custom_vmap(fun)
+
+    @fun.def_vmap
+    def rule(axis_size, in_batched, *args):
+        if fold and not any(in_batched[1:]):
+            x = args[0]
+            out = fun(x.reshape(-1, *x.shape[2:]), *args[1:])
+            return out.reshape(axis_size, -1, *out.shape[1:]), True
+        batched = [a for a, b in zip(args, in_batched, strict=True) if b]
+
+        def one(entry):
+            it = iter(entry)
+            return fun(*(next(it) if b else a for a, b in zip(args, in_batched, strict=True)))
+
+        out = lax.map(one, batched)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return fun
+
+
+_conv_fwd = _one_kernel_per_entry(_conv, fold=True)
+_conv_bwd = {flag: _one_kernel_per_entry(functools.partial(_conv_grads, flag), fold=False)
+             for flag in (True, False)}
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def conv3x3(x: jax.Array, kernel: jax.Array, input_grad: bool = True) -> jax.Array:
+    """A stride-1 VALID convolution, NHWC, whose vmap over kernels stays fast (see above).
+
+    `input_grad=False`: its gradient with respect to x is zero (an image input).
+    """
+    return _conv_fwd(x, kernel)
+
+
+def _conv3x3_fwd(x, kernel, input_grad):
+    return _conv_fwd(x, kernel), (x, kernel)
+
+
+def _conv3x3_bwd(input_grad, res, g):
+    return _conv_bwd[input_grad](*res, g)
+
+
+conv3x3.defvjp(_conv3x3_fwd, _conv3x3_bwd)
+
+
+class Conv(nn.Module):
+    """`nn.Conv(features, (3, 3), padding="VALID")`'s parameters, computed by `conv3x3`."""
+
+    features: int
+    dtype: str = "float32"
+    input_grad: bool = True
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        """x [N, H, W, C] -> [N, H - 2, W - 2, features]."""
+        kernel = self.param("kernel", nn.linear.default_kernel_init,
+                            (3, 3, x.shape[-1], self.features), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+        dtype = jnp.dtype(self.dtype)
+        y = conv3x3(x.astype(dtype), kernel.astype(dtype), self.input_grad)
+        return y + bias.astype(dtype)
 
 
 class Actor(nn.Module):
@@ -87,8 +172,8 @@ class ImageActor(nn.Module):
         *lead, v, h, w, _ = frames.shape
         dtype = jnp.dtype(self.dtype)
         x = frames.reshape(-1, h, w, 3).astype(dtype) / jnp.asarray(255, dtype)
-        for _ in range(3):
-            x = nn.relu(nn.Conv(self.channels, (3, 3), strides=1, padding="VALID", dtype=dtype)(x))
+        for i in range(3):  # named like nn.Conv's layers, whose parameters these are
+            x = nn.relu(Conv(self.channels, self.dtype, input_grad=i > 0, name=f"Conv_{i}")(x))
         keypoints = spatial_softmax(x.astype(jnp.float32)).reshape(*lead, v * 2 * self.channels)
         x = jnp.concatenate([keypoints, obs[..., : self.proprio_dim]], axis=-1)
         for size in self.hidden:
