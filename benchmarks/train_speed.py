@@ -229,10 +229,12 @@ def main() -> None:
     path = Path(args.out)
     doc = json.loads(path.read_text()) if path.exists() else {}
     entry = doc.setdefault(card(), {})
-    entry.update({"date": datetime.date.today().isoformat(),
-                  "command": "python benchmarks/train_speed.py " + " ".join(sys.argv[1:])})
+    # the card's latest command; rows merged with earlier ones carry their own command too
+    stamp = {"date": datetime.date.today().isoformat(),
+             "command": "python benchmarks/train_speed.py " + " ".join(sys.argv[1:])}
+    entry.update(stamp)
     if args.split:
-        rows = [period_split(args.task, s, tuple(args.set)) for s in seeds]
+        rows = [{**period_split(args.task, s, tuple(args.set)), **stamp} for s in seeds]
         # a row replaces the card's earlier row of the same task, seeds and overrides
         new = {_split_key(r) for r in rows}
         entry["period_split"] = [r for r in entry.get("period_split", [])
@@ -253,7 +255,7 @@ def main() -> None:
         rows = []
         for s in seeds:
             for d in args.image_dtype.split(","):
-                r = image_update_rate(s, args.updates, d, args.image_size)
+                r = {**image_update_rate(s, args.updates, d, args.image_size), **stamp}
                 rows.append(r)
                 print(f"| {s} | 2 x {r['image_size']}^2 | {d} | {r['updates_per_seed']} | "
                       f"{r['seconds']} | {r['updates_per_s']:,} |", flush=True)
