@@ -5,7 +5,8 @@
 The CNN of SPEC §3 (3 conv layers 3x3, 8 channels, ReLU, spatial softmax) on a batch of 256
 transitions x 2 views of 128 x 128, with one set of kernels per seed. `grouped`: the plain
 convolution vmapped over seeds, which XLA turns into a grouped convolution; `looped`: the actor's
-`conv3x3`, whose vmap over kernels runs the seeds' convolutions one after another. Milliseconds
+`conv3x3`, whose vmap over kernels runs the seeds' convolutions one after another; `patches`:
+im2col and a matmul (more memory, a batched matmul under vmap). Milliseconds
 per forward pass and per gradient (with respect to the kernels), best of 5 after a compile.
 """
 
@@ -23,12 +24,22 @@ _xla.configure()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+from jax import lax  # noqa: E402
 
 from ddpgwb_jax.agent.networks import _conv, conv3x3, spatial_softmax  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
 
+
+def _patches(x, k, first):
+    """The convolution as im2col and a matmul (vmapped over kernels: a batched matmul)."""
+    p = lax.conv_general_dilated_patches(x, (3, 3), (1, 1), "VALID",
+                                         dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    return jnp.einsum("nhwp,pd->nhwd", p, k.transpose(2, 0, 1, 3).reshape(-1, k.shape[-1]))
+
+
 IMPLS = {"grouped": lambda x, k, first: _conv(x, k),
-         "looped": lambda x, k, first: conv3x3(x, k, not first)}
+         "looped": lambda x, k, first: conv3x3(x, k, not first),
+         "patches": _patches}
 
 
 def cnn(impl, kernels, images, dtype):
@@ -54,8 +65,12 @@ def main() -> None:
     parser.add_argument("--dtypes", default="float32,bfloat16")
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--size", type=int, default=128)
+    parser.add_argument("--impls", default=",".join(IMPLS))
     parser.add_argument("--out", default="")
     args = parser.parse_args()
+    for impl in args.impls.split(","):
+        if impl not in IMPLS:
+            parser.error(f"unknown impl {impl!r}; valid: {', '.join(IMPLS)}")
     rows = []
     print("| seeds | dtype | impl | forward ms | gradient ms |\n|---|---|---|---|---|")
     for seeds in (int(s) for s in args.seeds.split(",")):
@@ -65,7 +80,7 @@ def main() -> None:
         kernels = [0.2 * jax.random.normal(k, (seeds, 3, 3, c, 8))
                    for k, c in zip(keys[1:], (3, 8, 8), strict=True)]
         for dtype in args.dtypes.split(","):
-            for impl in IMPLS:
+            for impl in args.impls.split(","):
                 def f(ks, im, impl=impl, dtype=dtype):
                     return cnn(impl, ks, im, jnp.dtype(dtype))
 

@@ -3,6 +3,7 @@
   python benchmarks/train_speed.py --seeds 1,8,32,64            # updates/s, seeds vmapped
   python benchmarks/train_speed.py --seeds 64 --unroll 1,4       # the update scan unrolled
   python benchmarks/train_speed.py --seeds 64 --precision default,float32    # matmul precision
+  python benchmarks/train_speed.py --seeds 64 --net-dtype float32,bfloat16    # bf16 hidden layers
   python benchmarks/train_speed.py --split --task stacking --seeds 5
   python benchmarks/train_speed.py --seeds 5 --updates 100 --image-dtype float32,bfloat16
   python benchmarks/train_speed.py --split --seeds 5 --set obs=image update_ratio=0.5 \
@@ -34,7 +35,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from ddpgwb_jax.buffer import make_buffer  # noqa: E402
-from ddpgwb_jax.config import IMAGE_DTYPES, AgentConfig, resolve  # noqa: E402
+from ddpgwb_jax.config import COMPUTE_DTYPES, AgentConfig, resolve  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
@@ -63,15 +64,17 @@ PRECISIONS = ("default", "tensorfloat32", "float32")
 
 
 def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unroll: int = 1,
-                precision: str = "default") -> dict:
+                precision: str = "default", net_dtype: str = "float32") -> dict:
     """Updates/s over `num_seeds` vmapped seeds.
 
     `precision` is the float32 matmul precision the programs are traced with
-    (`jax.default_matmul_precision`; "default": the backend's, TF32 on recent NVIDIA cards).
+    (`jax.default_matmul_precision`; "default": the backend's, TF32 on recent NVIDIA cards);
+    `net_dtype` the compute dtype of the networks' hidden layers (`agent.net_dtype`).
     """
     cfg = AgentConfig()
     env = make_env("stacking")  # the agent of a default stacking run (its inputs included)
-    agent = agent_for(resolve([]), env, [make_controller("stacking")])
+    agent = agent_for(resolve([f"agent.net_dtype={net_dtype}"]), env,
+                      [make_controller("stacking")])
     buffer = make_buffer(capacity, cfg.batch_size)
 
     def setup(key):
@@ -99,7 +102,7 @@ def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unrol
     with jax.default_matmul_precision(None if precision == "default" else precision):
         seconds, compile_s = timed(jax.jit(jax.vmap(run)), *state)
     return {"seeds": num_seeds, "updates_per_seed": num_updates, "unroll": unroll,
-            "precision": precision,
+            "precision": precision, "net_dtype": net_dtype,
             "seconds": round(seconds, 3),
             "compile_s": round(compile_s, 1),
             "updates_per_s": round(num_seeds * num_updates / seconds)}
@@ -203,6 +206,9 @@ def main() -> None:
     parser.add_argument("--precision", default="default",
                         help="comma-separated float32 matmul precisions to compare: "
                              + ", ".join(PRECISIONS))
+    parser.add_argument("--net-dtype", default="float32",
+                        help="comma-separated compute dtypes of the networks' hidden layers to "
+                             "compare: " + ", ".join(COMPUTE_DTYPES))
     parser.add_argument("--split", action="store_true", help="time one period's parts instead")
     parser.add_argument("--image-dtype", default="",
                         help="time the image agent's update instead, with these comma-separated "
@@ -217,9 +223,10 @@ def main() -> None:
         if p not in PRECISIONS:
             parser.error(f"unknown precision {p!r}; valid: {', '.join(PRECISIONS)} (jax's "
                          "'bfloat16' lowers float32 matmuls exactly as 'default' does)")
-    for d in filter(None, args.image_dtype.split(",")):
-        if d not in IMAGE_DTYPES:
-            parser.error(f"unknown image dtype {d!r}; valid: {', '.join(IMAGE_DTYPES)}")
+    for what, given in (("image dtype", args.image_dtype), ("net dtype", args.net_dtype)):
+        for d in filter(None, given.split(",")):
+            if d not in COMPUTE_DTYPES:
+                parser.error(f"unknown {what} {d!r}; valid: {', '.join(COMPUTE_DTYPES)}")
     if args.split:
         try:  # a bad task or override fails here, before any compiling
             resolve([f"task={args.task}", *args.set])
@@ -264,16 +271,18 @@ def main() -> None:
             r for r in entry.get("image_updates", [])
             if (r["seeds"], r["image_size"], r["image_dtype"]) not in new] + rows
     else:
-        print("| seeds | unroll | precision | updates/seed | s | updates/s (all seeds) |")
-        print("|---|---|---|---|---|---|")
+        print("| seeds | unroll | precision | net dtype | updates/seed | s | "
+              "updates/s (all seeds) |")
+        print("|---|---|---|---|---|---|---|")
         rows = []
         for s in seeds:
             for u in (int(x) for x in args.unroll.split(",")):
                 for p in args.precision.split(","):
-                    r = update_rate(s, args.updates, unroll=u, precision=p)
-                    rows.append(r)
-                    print(f"| {s} | {u} | {p} | {r['updates_per_seed']} | {r['seconds']} | "
-                          f"{r['updates_per_s']:,} |", flush=True)
+                    for d in args.net_dtype.split(","):
+                        r = update_rate(s, args.updates, unroll=u, precision=p, net_dtype=d)
+                        rows.append(r)
+                        print(f"| {s} | {u} | {p} | {d} | {r['updates_per_seed']} | "
+                              f"{r['seconds']} | {r['updates_per_s']:,} |", flush=True)
         entry["updates"] = rows
     path.write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {path}")

@@ -13,7 +13,7 @@ from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES
 ALGOS = ("ddpgwb", "ddpgfd", "residual", "her")
 OBS_KINDS = ("state", "image")
 OVERLAP = ("auto", "on", "off")
-IMAGE_DTYPES = ("float32", "bfloat16")
+COMPUTE_DTYPES = ("float32", "bfloat16")
 PRESETS = ("fast", "wide", "paper", "quick")
 
 
@@ -45,6 +45,9 @@ class AgentConfig:
     obs_norm: bool = True  # scale the state inputs by the env's fixed centre and spread
     rel_features: bool = True  # also feed the env's hand-to-object, object-to-target offsets
     image_dtype: str = "float32"  # obs=image: compute dtype of the CNN (float32 or bfloat16)
+    # compute dtype of the state actor's and the critic's hidden layers (float32 or bfloat16;
+    # parameters, output layers and losses stay float32)
+    net_dtype: str = "float32"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,9 +168,12 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown eval_overlap {cfg.eval_overlap!r}; valid: {', '.join(OVERLAP)}")
     if cfg.obs == "image" and cfg.algo != "ddpgwb":
         raise ValueError(f"obs=image runs with algo=ddpgwb only, not {cfg.algo}")
-    if cfg.agent.image_dtype not in IMAGE_DTYPES:
+    if cfg.agent.net_dtype not in COMPUTE_DTYPES:
+        raise ValueError(f"unknown agent.net_dtype {cfg.agent.net_dtype!r}; valid: "
+                         f"{', '.join(COMPUTE_DTYPES)}")
+    if cfg.agent.image_dtype not in COMPUTE_DTYPES:
         raise ValueError(f"unknown agent.image_dtype {cfg.agent.image_dtype!r}; valid: "
-                         f"{', '.join(IMAGE_DTYPES)}")
+                         f"{', '.join(COMPUTE_DTYPES)}")
     if cfg.image_size < 8:
         raise ValueError(f"image_size must be at least 8, got {cfg.image_size}")
     if cfg.checkpoint_every < 0:

@@ -45,3 +45,21 @@ def test_split_with_a_bad_override_is_one_line_and_writes_nothing(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "obs" in proc.stderr.splitlines()[-1]
     assert "Traceback" not in proc.stderr and not out.exists()
+
+
+def test_the_cnn_benchmark_compares_equal_gradients():
+    path = ROOT / "benchmarks" / "cnn_vmap.py"
+    spec = importlib.util.spec_from_file_location("cnn_vmap", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    keys = jax.random.split(jax.random.key(0), 4)
+    images = jax.random.randint(keys[0], (2, 4, 12, 12, 3), 0, 256).astype(jnp.uint8)
+    kernels = [0.2 * jax.random.normal(k, (2, 3, 3, c, 8))
+               for k, c in zip(keys[1:], (3, 8, 8), strict=True)]
+    grads = {impl: jax.vmap(jax.grad(lambda ks, im, i=impl: module.cnn(i, ks, im, jnp.float32)))(
+        kernels, images) for impl in module.IMPLS}
+    assert set(grads) == {"grouped", "looped", "patches"}
+    for impl, g in grads.items():
+        for a, b in zip(g, grads["grouped"], strict=True):
+            scale = float(jnp.abs(b).max())
+            assert scale > 0 and float(jnp.abs(a - b).max()) <= 1e-4 * scale, impl

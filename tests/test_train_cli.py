@@ -53,6 +53,7 @@ def test_derived_sizes_follow_the_paper_schedule():
         (["stacking"], "expected key=value"),
         (["eval_overlap=maybe"], "unknown eval_overlap 'maybe'; valid: auto, on, off"),
         (["checkpoint_every=-1"], r"checkpoint_every must be >= 0 \(0: no checkpoints\)"),
+        (["agent.net_dtype=half"], "unknown agent.net_dtype 'half'; valid: float32, bfloat16"),
         (["obs=image", "agent.image_dtype=float16"],
          "unknown agent.image_dtype 'float16'; valid: float32, bfloat16"),
     ],

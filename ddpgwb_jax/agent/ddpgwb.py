@@ -132,7 +132,7 @@ def make_agent(
     if image_shape is None:
         # Residual RL starts from the base controller: a zero residual (Silver et al. 2018)
         actor = Actor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden),
-                      zero_output=algo == "residual")
+                      zero_output=algo == "residual", dtype=cfg.net_dtype)
     else:
         actor = ImageActor(act_dim=act_dim, hidden=(cfg.hidden, cfg.hidden),
                            dtype=cfg.image_dtype)
@@ -142,7 +142,7 @@ def make_agent(
         if image_shape is None:
             return actor.apply(actor_params, net_input(net_obs))
         return actor.apply(actor_params, frames, net_obs)
-    critic = Critic(hidden=(cfg.hidden, cfg.hidden))
+    critic = Critic(hidden=(cfg.hidden, cfg.hidden), dtype=cfg.net_dtype)
 
     def q_value(critic_params, net_obs: jax.Array, action: jax.Array) -> jax.Array:
         return critic.apply(critic_params, net_input(net_obs), action)

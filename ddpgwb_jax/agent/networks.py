@@ -105,28 +105,33 @@ class Actor(nn.Module):
     act_dim: int = 5
     hidden: Sequence[int] = (256, 256)
     zero_output: bool = False
+    dtype: str = "float32"  # compute dtype of the hidden layers (the output layer: float32)
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """obs [..., obs_dim] -> action [..., act_dim] in [-1, 1]."""
-        x = obs
-        for h in self.hidden:
-            x = nn.relu(nn.Dense(h)(x))
+        x = _hidden_layers(obs, self.hidden, self.dtype)
         init = nn.initializers.zeros if self.zero_output else nn.linear.default_kernel_init
         return jnp.tanh(nn.Dense(self.act_dim, kernel_init=init)(x))
+
+
+def _hidden_layers(x: jax.Array, sizes: Sequence[int], dtype: str) -> jax.Array:
+    """ReLU Dense layers computed in `dtype` (float32 parameters), back to float32 at the end."""
+    for h in sizes:
+        x = nn.relu(nn.Dense(h, dtype=jnp.dtype(dtype))(x))
+    return x.astype(jnp.float32)
 
 
 class Critic(nn.Module):
     """Q(s, a): obs [..., obs_dim], action [..., act_dim] -> [...] in (0, 1)."""
 
     hidden: Sequence[int] = (256, 256)
+    dtype: str = "float32"  # compute dtype of the hidden layers (the output layer: float32)
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         """Q values [...] in (0, 1)."""
-        x = jnp.concatenate([obs, action], axis=-1)
-        for h in self.hidden:
-            x = nn.relu(nn.Dense(h)(x))
+        x = _hidden_layers(jnp.concatenate([obs, action], axis=-1), self.hidden, self.dtype)
         return nn.sigmoid(nn.Dense(1)(x))[..., 0]
 
 
