@@ -161,8 +161,8 @@ class ImageActor(nn.Module):
     the proprioception feed the same MLP as the state actor.
 
     `dtype` is the convolutions' compute dtype (their parameters stay float32); bfloat16 halves
-    the memory traffic of the activations, which sets the CNN's speed on a GPU. The keypoints and
-    the MLP are always float32.
+    the activations' memory. The keypoints and the MLP are always float32. (On an H100, one
+    seed's update ran no faster in bfloat16: see BENCHMARKS.md.)
     """
 
     act_dim: int = 5
