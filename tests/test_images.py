@@ -183,6 +183,23 @@ def test_the_actor_convolution_is_flax_conv_with_a_vmap_over_kernels_that_loops(
                                atol=1e-4 * float(jnp.abs(g).max()))
 
 
+def test_a_seed_vmapped_image_training_period_has_no_grouped_convolution():
+    from ddpgwb_jax.agent.networks import _conv
+    from ddpgwb_jax.training import seed_keys
+
+    cfg = config.resolve(["obs=image", "image_size=16", "num_envs=2", "collect_steps=2",
+                          "total_steps=40", "eval_every=20", "eval_episodes=2", "test_episodes=2",
+                          "agent.batch_size=8", "agent.hidden=16", "episode_length=6",
+                          "warmup_ramp=false", "seeds=2"])
+    trainer = make_train(cfg)
+    abstract = jax.eval_shape(jax.vmap(trainer.init), seed_keys(cfg))
+    text = jax.jit(jax.vmap(trainer.run_period)).lower(abstract).as_text()
+    assert "convolution" in text and "feature_group_count = 2" not in text
+    # the string a vmap over two kernels' plain convolution does lower to
+    plain = jax.jit(jax.vmap(_conv)).lower(jnp.ones((2, 1, 8, 8, 3)), jnp.ones((2, 3, 3, 3, 8)))
+    assert "feature_group_count = 2" in plain.as_text()
+
+
 def test_bfloat16_convolutions_keep_float32_parameters_and_close_outputs():
     frames = jnp.asarray(np.random.default_rng(1).integers(0, 255, (4, 2, 20, 20, 3)), jnp.uint8)
     obs = jnp.ones((4, 20))
