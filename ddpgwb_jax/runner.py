@@ -118,6 +118,7 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
 
     t0 = time.perf_counter()
     init_fn, eval_key_fn, abstract, lower = programs(trainer, shard, keys)
+    check_fits(abstract, shard.mesh.devices.size)  # before compiling or writing anything
     # The two big programs compile side by side (XLA compiles outside the GIL).
     score_lowered = lower["score"]()
     with ThreadPoolExecutor(1) as pool:
@@ -229,6 +230,28 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     if main:
         _write_json(run_dir / "summary.json", summary)
     return summary
+
+
+def device_bytes_limit() -> int | None:
+    """Bytes JAX may allocate on the first local device (None where it does not say: CPU)."""
+    stats = jax.local_devices()[0].memory_stats()
+    return stats.get("bytes_limit") if stats else None
+
+
+def check_fits(abstract, devices: int) -> None:
+    """Raises ValueError (one line) when the training state alone exceeds a device's memory.
+
+    The state (replay buffers above all: an image transition takes ~99.5 kB) is split evenly
+    over the devices that hold the seeds.
+    """
+    limit = device_bytes_limit()
+    need = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(abstract)) / devices
+    if limit and need > limit:
+        raise ValueError(
+            f"the training state needs {need / 1e9:.1f} GB per device, more than the "
+            f"{limit / 1e9:.1f} GB JAX may use on this {distributed.card()}; lower "
+            "agent.buffer_size or seeds, or let JAX take more of the card "
+            "(XLA_PYTHON_CLIENT_MEM_FRACTION, 0.75 by default)")
 
 
 def _out_of_time(cfg: TrainConfig, session_s: float, period_s: float, save_s: float) -> bool:

@@ -188,3 +188,19 @@ def test_overlapped_evaluation_writes_the_rows_of_separate_evaluations(
     assert len(curve("off")) == cfg.num_evals * cfg.seeds
     assert curve("on") == curve("off")
     assert len({r["eval_success"] for r in curve("off")}) > 2  # the curve is not flat
+
+
+def test_a_state_too_big_for_the_device_fails_before_any_work(tmp_path, monkeypatch, capsys):
+    from ddpgwb_jax import runner
+    from ddpgwb_jax.train import main
+
+    monkeypatch.setattr(runner, "device_bytes_limit", lambda: 10_000)
+    with pytest.raises(ValueError, match=r"the training state needs 0\.0 GB per device, more "
+                                         r"than the 0\.0 GB JAX may use"):
+        run(CFG, tmp_path / "r", env=ToyEnv(), controllers=CONTROLLERS)
+    assert not (tmp_path / "r").exists()
+    # the CLI: one line, exit 2, no run directory
+    assert main(["preset=quick", f"run_dir={tmp_path / 'q'}", "progress=false"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "lower agent.buffer_size or seeds" in err[0]
+    assert not (tmp_path / "q").exists()
