@@ -174,6 +174,11 @@ def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = ()
                          controllers=controllers)
     if summary is None:
         return  # stopped early (stop_after, stop_after_s): resumed next time
+    if "stopped_early" in summary:  # checkpoint_every=0: not a result, and nothing to resume
+        print(f"{cell.experiment}/{cell.task}/{cell.method}: stopped after "
+              f"{summary['stopped_early']['evaluations']} of {summary['stopped_early']['of']} "
+              f"evaluations without checkpoints; no result written ({run_dir} holds its files)")
+        return
     (run_dir / runner.CHECKPOINT).unlink(missing_ok=True)  # large; the results are written
     if run_dir != kept:
         if kept.exists():
@@ -214,6 +219,10 @@ def import_run(cell: Cell, run_dir: Path) -> list[int]:
     for name in ("config.json", "summary.json", "metrics.jsonl"):
         if not (run_dir / name).is_file():
             raise ValueError(f"{run_dir} holds no {name}: not a finished run")
+    early = json.loads((run_dir / "summary.json").read_text()).get("stopped_early")
+    if early:
+        raise ValueError(f"{run_dir} stopped after {early['evaluations']} of {early['of']} "
+                         "evaluations: not a finished run")
     def as_saved(cfg) -> dict:  # tuples become lists, as in config.json
         return json.loads(json.dumps(to_dict(cfg)))
 

@@ -83,6 +83,25 @@ def test_runner_time_limit_stops_runs_checkpointed(tmp_path, monkeypatch, capsys
     assert "--time-limit must be >= 0" in capsys.readouterr().err
 
 
+def test_a_run_stopped_without_checkpoints_is_no_result(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
+    monkeypatch.setattr(common, "MIN_RUN_S", 0.0)
+    cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=2)
+    kw = dict(progress=False, env=ToyEnv(), controllers=CONTROLLERS)
+    no_ckpt = (*TINY, "checkpoint_every=0")
+    assert common.run_cells([cell], extra=no_ckpt, time_limit=1e-3, **kw) == 1
+    assert "stopped after 1 of 2 evaluations without checkpoints; no result written" in \
+        capsys.readouterr().out
+    assert cell.missing() == [0, 1]
+    run_dir = common.live_run_dir(cell, 0, 2)  # its summary says stopped_early
+    assert json.loads((run_dir / "summary.json").read_text())["stopped_early"]["evaluations"] == 1
+    with pytest.raises(ValueError, match="stopped after 1 of 2 evaluations: not a finished run"):
+        common.import_run(cell, run_dir)
+    # the next call starts the run again and finishes it
+    assert common.run_cells([cell], extra=no_ckpt, **kw) == 1
+    assert cell.missing() == []
+
+
 def test_runner_skips_done_seeds_and_resumes(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
     cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=3)
