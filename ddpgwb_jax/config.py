@@ -168,12 +168,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown eval_overlap {cfg.eval_overlap!r}; valid: {', '.join(OVERLAP)}")
     if cfg.obs == "image" and cfg.algo != "ddpgwb":
         raise ValueError(f"obs=image runs with algo=ddpgwb only, not {cfg.algo}")
-    if cfg.agent.net_dtype not in COMPUTE_DTYPES:
-        raise ValueError(f"unknown agent.net_dtype {cfg.agent.net_dtype!r}; valid: "
-                         f"{', '.join(COMPUTE_DTYPES)}")
-    if cfg.agent.image_dtype not in COMPUTE_DTYPES:
-        raise ValueError(f"unknown agent.image_dtype {cfg.agent.image_dtype!r}; valid: "
-                         f"{', '.join(COMPUTE_DTYPES)}")
+    for name in ("net_dtype", "image_dtype"):
+        if getattr(cfg.agent, name) not in COMPUTE_DTYPES:
+            raise ValueError(f"unknown agent.{name} {getattr(cfg.agent, name)!r}; valid: "
+                             f"{', '.join(COMPUTE_DTYPES)}")
     if cfg.image_size < 8:
         raise ValueError(f"image_size must be at least 8, got {cfg.image_size}")
     if cfg.checkpoint_every < 0:

@@ -219,10 +219,12 @@ def import_run(cell: Cell, run_dir: Path) -> list[int]:
     for name in ("config.json", "summary.json", "metrics.jsonl"):
         if not (run_dir / name).is_file():
             raise ValueError(f"{run_dir} holds no {name}: not a finished run")
-    early = json.loads((run_dir / "summary.json").read_text()).get("stopped_early")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    early = summary.get("stopped_early")
     if early:
         raise ValueError(f"{run_dir} stopped after {early['evaluations']} of {early['of']} "
                          "evaluations: not a finished run")
+
     def as_saved(cfg) -> dict:  # tuples become lists, as in config.json
         return json.loads(json.dumps(to_dict(cfg)))
 
@@ -234,7 +236,6 @@ def import_run(cell: Cell, run_dir: Path) -> list[int]:
     if diff:
         raise ValueError(f"{run_dir} differs from {cell.experiment}/{cell.task}/{cell.method} in "
                          f"{diff[0]}: {saved.get(diff[0])!r} vs {want[diff[0]]!r}")
-    summary = json.loads((run_dir / "summary.json").read_text())
     write_seed_results(cell, run_dir, saved, summary, summary["command"],
                        "unknown (imported run)")
     return [s["seed"] for s in summary["seeds"]]
