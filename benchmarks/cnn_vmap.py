@@ -6,7 +6,8 @@ The CNN of SPEC §3 (3 conv layers 3x3, 8 channels, ReLU, spatial softmax) on a 
 transitions x 2 views of 128 x 128, with one set of kernels per seed. `grouped`: the plain
 convolution vmapped over seeds, which XLA turns into a grouped convolution; `looped`: the actor's
 `conv3x3`, whose vmap over kernels runs the seeds' convolutions one after another; `patches`:
-im2col and a matmul (more memory, a batched matmul under vmap). Milliseconds
+im2col and a matmul (more memory, a batched matmul under vmap); `shifted`: nine shifted slices
+times the kernel's taps, summed over channels (elementwise, so XLA fuses it). Milliseconds
 per forward pass and per gradient (with respect to the kernels), best of 5 after a compile.
 """
 
@@ -37,9 +38,17 @@ def _patches(x, k, first):
     return jnp.einsum("nhwp,pd->nhwd", p, k.transpose(2, 0, 1, 3).reshape(-1, k.shape[-1]))
 
 
+def _shifted(x, k, first):
+    """The convolution as nine shifted multiply-adds over channels: elementwise work XLA fuses."""
+    h, w = x.shape[1] - 2, x.shape[2] - 2
+    return sum((x[:, dy:dy + h, dx:dx + w, :, None] * k[dy, dx]).sum(-2)
+               for dy in range(3) for dx in range(3))
+
+
 IMPLS = {"grouped": lambda x, k, first: _conv(x, k),
          "looped": lambda x, k, first: conv3x3(x, k, not first),
-         "patches": _patches}
+         "patches": _patches,
+         "shifted": _shifted}
 
 
 def cnn(impl, kernels, images, dtype):
