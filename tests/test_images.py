@@ -175,6 +175,11 @@ def test_the_actor_convolution_is_flax_conv_with_a_vmap_over_kernels_that_loops(
         text = str(jax.make_jaxpr(looped)(kernels, xs))
         assert "scan" in text and "group_count=5" not in text
     assert "group_count=5" in str(jax.make_jaxpr(plain)(kernels, xs))  # what it avoids
+    # one seed: the same gradients, with no loop around them
+    looped = jax.vmap(jax.grad(loss(conv3x3), (0, 1)))
+    for a, b in zip(looped(kernels[:1], xs[:1]), plain(kernels[:1], xs[:1]), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-4 * float(jnp.abs(b).max()))
+    assert "scan" not in str(jax.make_jaxpr(looped)(kernels[:1], xs[:1]))
     # one kernel for a batch of images (e.g. all envs of a seed): same values either way
     np.testing.assert_allclose(jax.vmap(conv3x3, (0, None))(xs, kernels[0]),
                                jax.vmap(_conv, (0, None))(xs, kernels[0]), atol=1e-4)
