@@ -7,8 +7,9 @@ transitions x 2 views of 128 x 128, with one set of kernels per seed. `grouped`:
 convolution vmapped over seeds, which XLA turns into a grouped convolution; `looped`: the actor's
 `conv3x3`, whose vmap over kernels runs the seeds' convolutions one after another; `patches`:
 im2col and a matmul (more memory, a batched matmul under vmap); `shifted`: nine shifted slices
-times the kernel's taps, summed over channels (elementwise, so XLA fuses it). Milliseconds
-per forward pass and per gradient (with respect to the kernels), best of 5 after a compile.
+times the kernel's taps, summed over channels (elementwise, so XLA fuses it); `nchw`: the plain
+convolution on channels-first activations (vmapped over kernels: grouped). Milliseconds per
+forward pass and per gradient (with respect to the kernels), best of 5 after a compile.
 """
 
 import argparse
@@ -45,10 +46,18 @@ def _shifted(x, k, first):
                for dy in range(3) for dx in range(3))
 
 
+def _nchw(x, k, first):
+    """The convolution with channels-first activations (XLA may drop the paired transposes)."""
+    y = lax.conv_general_dilated(x.transpose(0, 3, 1, 2), k, (1, 1), "VALID",
+                                 dimension_numbers=("NCHW", "HWIO", "NCHW"))
+    return y.transpose(0, 2, 3, 1)
+
+
 IMPLS = {"grouped": lambda x, k, first: _conv(x, k),
          "looped": lambda x, k, first: conv3x3(x, k, not first),
          "patches": _patches,
-         "shifted": _shifted}
+         "shifted": _shifted,
+         "nchw": _nchw}
 
 
 def cnn(impl, kernels, images, dtype):
