@@ -30,7 +30,8 @@ def _one_kernel_per_entry(fun, fold):
     Vmapping a convolution over its kernel (one per seed) gives a grouped convolution, whose
     gradient XLA:GPU computes ~20x slower than the seeds' convolutions one after another. So:
     a batched kernel runs `lax.map` over the batch; an unbatched one folds the batch into the
-    images where `fold` (the forward pass) and maps otherwise (gradients are per entry).
+    images where `fold` (the forward pass) and maps otherwise (gradients are per entry). A batch
+    of one (a single seed) runs `fun` on its entry, with no loop.
     """
     fun = jax.custom_batching.custom_vmap(fun)
 
