@@ -7,7 +7,7 @@ transitions x 2 views of 128 x 128, with one set of kernels per seed. `grouped`:
 convolution vmapped over seeds, which XLA turns into a grouped convolution; `looped`: the actor's
 `conv3x3`, whose vmap over kernels runs the seeds' convolutions one after another; `patches`:
 im2col and a matmul (more memory, a batched matmul under vmap); `shifted`: nine shifted slices
-times the kernel's taps, summed over channels (elementwise, so XLA fuses it); `nchw`: the plain
+times the kernel's taps, summed over channels (elementwise, which XLA can fuse); `nchw`: the plain
 convolution on channels-first activations (vmapped over kernels: grouped). Milliseconds per
 forward pass and per gradient (with respect to the kernels), best of 5 after a compile.
 """
@@ -40,7 +40,7 @@ def _patches(x, k, first):
 
 
 def _shifted(x, k, first):
-    """The convolution as nine shifted multiply-adds over channels: elementwise work XLA fuses."""
+    """The convolution as nine shifted multiply-adds over channels (elementwise; XLA can fuse)."""
     h, w = x.shape[1] - 2, x.shape[2] - 2
     return sum((x[:, dy:dy + h, dx:dx + w, :, None] * k[dy, dx]).sum(-2)
                for dy in range(3) for dx in range(3))

@@ -41,10 +41,10 @@ def _one_kernel_per_entry(fun, fold):
             x = args[0]
             out = fun(x.reshape(-1, *x.shape[2:]), *args[1:])
             return out.reshape(axis_size, -1, *out.shape[1:]), True
-        batched = [a for a, b in zip(args, in_batched, strict=True) if b]
         if axis_size == 1:  # one entry: no loop
             out = fun(*(a[0] if b else a for a, b in zip(args, in_batched, strict=True)))
             return jax.tree.map(lambda o: o[None], out), jax.tree.map(lambda _: True, out)
+        batched = [a for a, b in zip(args, in_batched, strict=True) if b]
 
         def one(entry):
             it = iter(entry)
