@@ -117,11 +117,14 @@ def _write(path: Path, doc: dict) -> None:
     tmp.replace(path)
 
 
-def _groups(seeds: list[int]) -> list[tuple[int, int]]:
-    """Contiguous runs of seeds as (first, count): [0, 1, 3] -> [(0, 2), (3, 1)]."""
+def _groups(seeds: list[int], size: int = 0) -> list[tuple[int, int]]:
+    """Contiguous runs of seeds as (first, count): [0, 1, 3] -> [(0, 2), (3, 1)].
+
+    With `size` > 0 no run holds more than `size` seeds: [0, 1, 2], 2 -> [(0, 2), (2, 1)].
+    """
     out = []
     for s in seeds:
-        if out and out[-1][0] + out[-1][1] == s:
+        if out and out[-1][0] + out[-1][1] == s and not (size and out[-1][1] >= size):
             out[-1] = (out[-1][0], out[-1][1] + 1)
         else:
             out.append((s, 1))
@@ -305,16 +308,17 @@ MIN_RUN_S = 60.0
 
 def run_cells(cells: list[Cell], max_runs: int = 0, extra: tuple[str, ...] = (),
               progress: bool = True, base_episodes: int = 1000, time_limit: float = 0.0,
-              **kw) -> int:
+              seeds_per_run: int = 0, **kw) -> int:
     """Runs the missing seeds of each cell; returns the number of runs made (stopped ones too).
 
     With `time_limit` (seconds from this call) every training run gets the time left as its
     `stop_after_s`, so it stops with a checkpoint that the next call resumes, and no run starts
-    with less than MIN_RUN_S left.
+    with less than MIN_RUN_S left. `seeds_per_run` > 0 caps the seeds vmapped in one run, so
+    that a cell too slow for one call accumulates a few seeds at a time.
     """
     runs, start = 0, time.monotonic()
     for cell in cells:
-        for first, count in _groups(cell.missing()):
+        for first, count in _groups(cell.missing(), seeds_per_run):
             if max_runs and runs >= max_runs:
                 return runs
             limit = ()
@@ -371,6 +375,8 @@ def main(default: str, argv: list[str] | None = None) -> int:
     p.add_argument("--methods", default="", help="only these methods (comma-separated), in order")
     p.add_argument("--missing", action="store_true", help="list the missing cells and stop")
     p.add_argument("--max-runs", type=int, default=0, help="stop after this many runs (0: all)")
+    p.add_argument("--seeds-per-run", type=int, default=0, metavar="N",
+                   help="train at most N seeds of a cell in one run (0: all its missing seeds)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra training overrides for every run (e.g. preset=quick)")
     p.add_argument("--time-limit", type=float, default=0.0, metavar="SECONDS",
@@ -390,6 +396,8 @@ def main(default: str, argv: list[str] | None = None) -> int:
     try:
         if bad:
             raise ValueError(f"unknown task {bad[0]!r}; valid tasks: {', '.join(TASKS)}")
+        if args.seeds_per_run < 0:
+            raise ValueError(f"--seeds-per-run must be >= 0, got {args.seeds_per_run}")
         if args.time_limit < 0:
             raise ValueError(f"--time-limit must be >= 0 seconds, got {args.time_limit:g}")
         cells = cells_of(args.experiments, tasks)
@@ -413,7 +421,8 @@ def main(default: str, argv: list[str] | None = None) -> int:
         todo = [(c, c.missing()) for c in cells if c.missing()]
         for c, seeds in todo:
             runs = []
-            for first, count in _groups(seeds):  # base cells have no run dirs: none found
+            # base cells have no run dirs: none found
+            for first, count in _groups(seeds, args.seeds_per_run):
                 done = resumable_from(live_run_dir(c, first, count, work))
                 if done:
                     runs.append(f"seeds {first}..{first + count - 1} resumable after "
@@ -427,7 +436,7 @@ def main(default: str, argv: list[str] | None = None) -> int:
 
     _xla.configure()
     n = run_cells(cells, args.max_runs, tuple(args.set), not args.no_progress,
-                  time_limit=args.time_limit, work_dir=work)
+                  time_limit=args.time_limit, seeds_per_run=args.seeds_per_run, work_dir=work)
     left = sum(len(c.missing()) for c in cells)
     print(f"{n} runs made; {left} seed results still missing")
     return 0

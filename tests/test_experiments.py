@@ -36,6 +36,8 @@ def test_cells_cover_the_paper():
     with pytest.raises(ValueError, match="unknown experiment 'tabel1'"):
         common.cells_of(["tabel1"], common.TASKS)
     assert common._groups([0, 1, 3, 4, 6]) == [(0, 2), (3, 2), (6, 1)]
+    assert common._groups([0, 1, 2, 3, 4, 6], 2) == [(0, 2), (2, 2), (4, 1), (6, 1)]
+    assert common._groups([0, 1, 2], 1) == [(0, 1), (1, 1), (2, 1)]
 
 
 def test_runner_work_dir_keeps_the_run_outside_the_results(tmp_path, monkeypatch, capsys):
@@ -81,6 +83,21 @@ def test_runner_time_limit_stops_runs_checkpointed(tmp_path, monkeypatch, capsys
     assert cell.missing() == []
     assert common.main("table1", ["--time-limit", "-5", "--tasks", "stacking"]) == 2
     assert "--time-limit must be >= 0" in capsys.readouterr().err
+
+
+def test_runner_seeds_per_run_accumulates_a_cell_a_few_seeds_at_a_time(tmp_path, monkeypatch,
+                                                                        capsys):
+    monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
+    cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=3)
+    kw = dict(progress=False, env=ToyEnv(), controllers=CONTROLLERS)
+    assert common.run_cells([cell], max_runs=1, extra=TINY, seeds_per_run=1, **kw) == 1
+    assert cell.missing() == [1, 2]
+    assert json.loads(cell.result(0).read_text())["seeds_in_run"] == 1
+    assert common.run_cells([cell], extra=TINY, seeds_per_run=2, **kw) == 1  # seeds 1 and 2
+    assert cell.missing() == []
+    assert json.loads(cell.result(2).read_text())["seeds_in_run"] == 2
+    assert common.main("table1", ["--seeds-per-run", "-1", "--tasks", "stacking"]) == 2
+    assert "--seeds-per-run must be >= 0" in capsys.readouterr().err
 
 
 def test_a_run_stopped_without_checkpoints_is_no_result(tmp_path, monkeypatch, capsys):
