@@ -376,7 +376,8 @@ def main(default: str, argv: list[str] | None = None) -> int:
     p.add_argument("--missing", action="store_true", help="list the missing cells and stop")
     p.add_argument("--max-runs", type=int, default=0, help="stop after this many runs (0: all)")
     p.add_argument("--seeds-per-run", type=int, default=0, metavar="N",
-                   help="train at most N seeds of a cell in one run (0: all its missing seeds)")
+                   help="train at most N seeds of a cell in one run (0: all its missing seeds); "
+                        "pass the same N to resume an interrupted run")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra training overrides for every run (e.g. preset=quick)")
     p.add_argument("--time-limit", type=float, default=0.0, metavar="SECONDS",
