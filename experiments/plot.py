@@ -47,12 +47,16 @@ def load(experiment: str, task: str, method: str) -> list[dict]:
 
 
 def stat(docs: list[dict], key: str, scale: float = 100.0) -> str:
-    """'mean ± std (n)' of test[key] over seeds, or '—' when there is none."""
+    """'mean ± std (n)' of test[key] over seeds, or '—' when there is none.
+
+    A base controller's cell is one evaluation (no training run) and shows its one value; a
+    trained cell with a single seed so far shows 'value (1)', so that it reads as partial.
+    """
     vals = [d["test"][key] * scale for d in docs if key in d["test"]]
     if not vals:
         return "—"
     if len(vals) == 1:
-        return f"{vals[0]:.2f}"
+        return f"{vals[0]:.2f}" + (" (1)" if "run_dir" in docs[0] else "")
     return f"{np.mean(vals):.2f} ± {np.std(vals):.2f} ({len(vals)})"
 
 

@@ -163,6 +163,16 @@ def test_runner_skips_done_seeds_and_resumes(tmp_path, monkeypatch, capsys):
     assert "table1/stacking/her: seeds [0, 1, 2, 3, 4]" in listed
 
 
+def test_table_cells_mark_a_trained_cell_with_one_seed_as_partial():
+    base = {"test": {"test_success": 0.937}}  # one evaluation, no training run
+    seed = {"test": {"test_success": 0.694}, "run_dir": "runs/s0x1"}
+    assert plot.stat([base], "test_success") == "93.70"
+    assert plot.stat([seed], "test_success") == "69.40 (1)"
+    two = [seed, {"test": {"test_success": 0.706}, "run_dir": "runs/s1x1"}]
+    assert plot.stat(two, "test_success") == "70.00 ± 0.60 (2)"
+    assert plot.stat([], "test_success") == "—"
+
+
 def test_cli_errors(capsys):
     assert common.main("table1", ["--tasks", "stackin"]) == 2
     assert "unknown task 'stackin'" in capsys.readouterr().err
