@@ -231,6 +231,23 @@ def test_object_pushed_off_the_table_is_flagged():
         assert bool(env._finish(data, state.target, state.t).off_table) is expected
 
 
+def test_diverged_physics_ends_the_episode_with_a_finite_observation():
+    """MJX has no MuJoCo C instability reset: a NaN or runaway state must not reach the obs."""
+    env, reset, rollout = env_and_fns("stacking")
+    state = reset(jax.random.split(jax.random.key(8), BATCH))
+    dof = int(env.mj_model.jnt_dofadr[env.mj_model.body_jntadr[int(env.ids.object_body[0])]])
+    qvel = state.data.qvel.at[1, dof].set(jnp.nan).at[2, dof].set(2e10)
+    start = np.asarray(state.obs)
+    state, (obs, _) = rollout(state.replace(data=state.data.replace(qvel=qvel)),
+                              np.zeros((BATCH, HORIZON, 5), np.float32))
+    assert np.all(np.isfinite(np.asarray(obs)))
+    np.testing.assert_array_equal(np.asarray(state.unstable), [False, True, True, False])
+    np.testing.assert_array_equal(np.asarray(state.truncated), [False, True, True, False])
+    assert not np.any(np.asarray(state.terminated)) and not np.any(np.asarray(state.reward))
+    np.testing.assert_array_equal(np.asarray(obs[1:3, 0]), start[1:3])  # the last finite obs
+    assert np.all(np.isfinite(np.asarray(state.data.qvel[np.array([0, 3])])))
+
+
 def test_relative_features_are_the_offsets_the_controllers_steer_by():
     from ddpgwb_jax.envs.core import REL_SCALE, relative_features
 

@@ -34,6 +34,9 @@ OBS_SCALE = np.array([*_POS_S, 1, 1, 1, 0.2, 5.0, *_OBJ_S, 1, 1, 1, *_OBJ_S, 1, 
 # minus the hand and object 1 minus object 0 (positions, in units of REL_SCALE metres), then the
 # same two yaw differences (rad).
 REL_SCALE = 0.05
+# MuJoCo C resets a simulation whose qpos or qvel turns non-finite or exceeds this (mjMAXVAL);
+# MJX does not, so `step` ends such an episode itself (see `EnvState.unstable`).
+MAX_STATE_VALUE = 1e10
 
 
 def relative_features(obs: jax.Array) -> jax.Array:
@@ -102,6 +105,10 @@ class EnvState:
     success: jax.Array  # [] bool
     failure: jax.Array  # [] bool: cup tipped over
     off_table: jax.Array  # [] bool: an object left the table
+    # [] bool: the physics diverged in this step (qpos/qvel non-finite or beyond MAX_STATE_VALUE);
+    # the episode ends truncated, `obs` keeps the last finite observation, and `data` must not be
+    # stepped again (the rollout resets it like any finished episode)
+    unstable: jax.Array
 
 
 def load_model(scene: str, config: EnvConfig) -> mujoco.MjModel:
@@ -229,28 +236,42 @@ class Env:
         (data, target), _ = jax.lax.scan(
             substep, (state.data, state.target), None, length=cfg.ctrl_substeps
         )
-        return self._finish(data, target, state.t + 1)
+        return self._finish(data, target, state.t + 1, last_obs=state.obs)
 
     # -------------------------------------------------------------- internals
-    def _finish(self, data: mjx.Data, target: jax.Array, t: jax.Array) -> EnvState:
+    def _finish(self, data: mjx.Data, target: jax.Array, t: jax.Array,
+                last_obs: jax.Array | None = None) -> EnvState:
+        """The EnvState of `data`.
+
+        `last_obs` (the step's previous observation) turns on the divergence check, which a
+        reset state does not need.
+        """
         obj_pos = data.xpos[self.ids.object_body]
         obj_xmat = data.xmat[self.ids.object_body].reshape(2, 9)
-        success = self.spec.success_fn(obj_pos, obj_xmat)
-        failure = self.spec.failure_fn(obj_pos, obj_xmat) & ~success
+        obs = self.observe(data)
+        unstable = jnp.zeros((), bool)
+        if last_obs is not None:
+            def sane(x):
+                return jnp.all(jnp.abs(x) <= MAX_STATE_VALUE)  # False for NaN too
+            unstable = ~(sane(data.qpos) & sane(data.qvel) & jnp.all(jnp.isfinite(obs)))
+            obs = jnp.where(unstable, last_obs, obs)
+        success = self.spec.success_fn(obj_pos, obj_xmat) & ~unstable
+        failure = self.spec.failure_fn(obj_pos, obj_xmat) & ~success & ~unstable
         centre, half = self.table_xy
         outside = jnp.any(jnp.abs(obj_pos[:, :2] - centre) > half, axis=-1)
         off_table = jnp.any(outside | (obj_pos[:, 2] < -0.05))
         return EnvState(
             data=data,
-            obs=self.observe(data),
+            obs=obs,
             reward=success.astype(jnp.float32),
             terminated=success | failure,
-            truncated=t >= self.config.episode_length,
+            truncated=(t >= self.config.episode_length) | unstable,
             t=t,
             target=target,
             success=success,
             failure=failure,
-            off_table=off_table,
+            off_table=off_table & ~unstable,
+            unstable=unstable,
         )
 
     def observe(self, data: mjx.Data) -> jax.Array:
