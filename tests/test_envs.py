@@ -235,7 +235,7 @@ def test_diverged_physics_ends_the_episode_with_a_finite_observation():
     """MJX has no MuJoCo C instability reset: a NaN or runaway state must not reach the obs."""
     env, reset, rollout = env_and_fns("stacking")
     state = reset(jax.random.split(jax.random.key(8), BATCH))
-    dof = int(env.mj_model.jnt_dofadr[env.mj_model.body_jntadr[int(env.ids.object_body[0])]])
+    dof = int(env.ids.object_dof[0])  # object 0's free-joint velocity
     qvel = state.data.qvel.at[1, dof].set(jnp.nan).at[2, dof].set(2e10)
     start = np.asarray(state.obs)
     state, (obs, _) = rollout(state.replace(data=state.data.replace(qvel=qvel)),
