@@ -308,17 +308,20 @@ MIN_RUN_S = 60.0
 
 def run_cells(cells: list[Cell], max_runs: int = 0, extra: tuple[str, ...] = (),
               progress: bool = True, base_episodes: int = 1000, time_limit: float = 0.0,
-              seeds_per_run: int = 0, **kw) -> int:
+              seeds_per_run: int = 0, only: tuple[int, ...] = (), **kw) -> int:
     """Runs the missing seeds of each cell; returns the number of runs made (stopped ones too).
 
     With `time_limit` (seconds from this call) every training run gets the time left as its
     `stop_after_s`, so it stops with a checkpoint that the next call resumes, and no run starts
     with less than MIN_RUN_S left. `seeds_per_run` > 0 caps the seeds vmapped in one run, so
-    that a cell too slow for one call accumulates a few seeds at a time.
+    that a cell too slow for one call accumulates a few seeds at a time. `only` (when given)
+    restricts each cell to those seeds, so that processes on separate cores or machines can
+    fill in different seeds of one cell at once.
     """
     runs, start = 0, time.monotonic()
     for cell in cells:
-        for first, count in _groups(cell.missing(), seeds_per_run):
+        todo = [s for s in cell.missing() if not only or s in only]
+        for first, count in _groups(todo, seeds_per_run):
             if max_runs and runs >= max_runs:
                 return runs
             limit = ()
@@ -363,6 +366,19 @@ def _import_cli(cells: list[Cell], path: Path) -> int:
     return 0
 
 
+def _seed_list(text: str) -> tuple[int, ...]:
+    """--seeds: "3,4" -> (3, 4); "" -> () (every seed). Raises ValueError naming what is valid."""
+    if not text:
+        return ()
+    try:
+        seeds = tuple(int(s) for s in text.split(","))
+    except ValueError:
+        seeds = (-1,)
+    if any(s < 0 or s >= SEEDS for s in seeds):
+        raise ValueError(f"--seeds takes comma-separated seeds in 0..{SEEDS - 1}, got {text!r}")
+    return seeds
+
+
 def main(default: str, argv: list[str] | None = None) -> int:
     """CLI shared by the experiment scripts (`default`: the script's experiment)."""
     import argparse
@@ -378,6 +394,9 @@ def main(default: str, argv: list[str] | None = None) -> int:
     p.add_argument("--seeds-per-run", type=int, default=0, metavar="N",
                    help="train at most N seeds of a cell in one run (0: all its missing seeds); "
                         "pass the same N to resume an interrupted run")
+    p.add_argument("--seeds", default="", metavar="LIST",
+                   help="only these seeds of each cell (comma-separated, e.g. 3,4); the others "
+                        "are left to other calls")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="extra training overrides for every run (e.g. preset=quick)")
     p.add_argument("--time-limit", type=float, default=0.0, metavar="SECONDS",
@@ -401,6 +420,7 @@ def main(default: str, argv: list[str] | None = None) -> int:
             raise ValueError(f"--seeds-per-run must be >= 0, got {args.seeds_per_run}")
         if args.time_limit < 0:
             raise ValueError(f"--time-limit must be >= 0 seconds, got {args.time_limit:g}")
+        only = _seed_list(args.seeds)
         cells = cells_of(args.experiments, tasks)
         if args.methods:
             order = args.methods.split(",")
@@ -437,7 +457,8 @@ def main(default: str, argv: list[str] | None = None) -> int:
 
     _xla.configure()
     n = run_cells(cells, args.max_runs, tuple(args.set), not args.no_progress,
-                  time_limit=args.time_limit, seeds_per_run=args.seeds_per_run, work_dir=work)
+                  time_limit=args.time_limit, seeds_per_run=args.seeds_per_run, only=only,
+                  work_dir=work)
     left = sum(len(c.missing()) for c in cells)
     print(f"{n} runs made; {left} seed results still missing")
     return 0

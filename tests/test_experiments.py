@@ -100,6 +100,22 @@ def test_runner_seeds_per_run_accumulates_a_cell_a_few_seeds_at_a_time(tmp_path,
     assert "--seeds-per-run must be >= 0" in capsys.readouterr().err
 
 
+def test_runner_seeds_option_leaves_the_other_seeds_to_other_calls(tmp_path, monkeypatch,
+                                                                  capsys):
+    monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
+    cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=3)
+    kw = dict(progress=False, env=ToyEnv(), controllers=CONTROLLERS)
+    assert common.run_cells([cell], extra=TINY, only=(2,), **kw) == 1
+    assert cell.missing() == [0, 1]
+    doc = json.loads(cell.result(2).read_text())
+    assert doc["seeds_in_run"] == 1 and doc["config"]["seed"] == 2
+    assert common.run_cells([cell], extra=TINY, only=(2,), **kw) == 0  # nothing left of it
+    for bad in ("5", "1,x", "-1"):
+        assert common.main("table1", ["--seeds", bad, "--tasks", "stacking"]) == 2
+        assert f"--seeds takes comma-separated seeds in 0..4, got {bad!r}" in \
+            capsys.readouterr().err
+
+
 def test_a_run_stopped_without_checkpoints_is_no_result(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
     monkeypatch.setattr(common, "MIN_RUN_S", 0.0)
