@@ -370,13 +370,10 @@ def _seed_list(text: str) -> tuple[int, ...]:
     """--seeds: "3,4" -> (3, 4); "" -> () (every seed). Raises ValueError naming what is valid."""
     if not text:
         return ()
-    try:
-        seeds = tuple(int(s) for s in text.split(","))
-    except ValueError:
-        seeds = (-1,)
-    if any(s < 0 or s >= SEEDS for s in seeds):
+    valid = [str(s) for s in range(SEEDS)]
+    if any(s not in valid for s in text.split(",")):
         raise ValueError(f"--seeds takes comma-separated seeds in 0..{SEEDS - 1}, got {text!r}")
-    return seeds
+    return tuple(int(s) for s in text.split(","))
 
 
 def main(default: str, argv: list[str] | None = None) -> int:
