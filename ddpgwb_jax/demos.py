@@ -11,6 +11,7 @@ import jax.numpy as jnp
 
 from ddpgwb_jax.buffer import Buffer, ReplayState, make_buffer
 from ddpgwb_jax.config import TrainConfig
+from ddpgwb_jax.evaluation import chunk_size
 from ddpgwb_jax.types import Transition
 
 
@@ -23,7 +24,8 @@ class Demos(NamedTuple):
     collect: Callable[[jax.Array, ReplayState], ReplayState]
 
 
-def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Array]) -> Demos:
+def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Array],
+               max_batch: int | None = None) -> Demos:
     """Builds the demo collector of a run.
 
     `collect(key, template)` runs `demo_attempts` noise-free episodes of `controller` at once and
@@ -33,6 +35,10 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
       cfg: the run's config (demo_episodes, demo_attempts, demo_fraction, batch size).
       env: the task's env.
       controller: the base controller that demonstrates.
+      max_batch: most episodes stepped at once; more run as sequential chunks, with the same
+        episodes (per-episode reset keys) and the same demos as one batch. None: all at once,
+        or on the CPU chunks of `evaluation.CPU_MAX_BATCH` (XLA:CPU stalls idle on larger MJX
+        batches, as in `evaluation.evaluate`).
 
     Returns:
       Demos.
@@ -43,10 +49,12 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
     capacity = cfg.demo_episodes * cfg.episode_length
     buffer = make_buffer(capacity, n_demo, min_size=1)
     attempts, horizon = cfg.demo_attempts, cfg.episode_length
+    chunk = chunk_size(attempts, max_batch)
 
-    def collect(key: jax.Array, template: ReplayState) -> ReplayState:
-        state = jax.vmap(env.reset)(jax.random.split(key, attempts))
-        false = jnp.zeros(attempts, bool)
+    def episodes(reset_keys: jax.Array):
+        """[N] keys -> (success [N], transitions [horizon, N, ...], alive [horizon, N])."""
+        state = jax.vmap(env.reset)(reset_keys)
+        false = jnp.zeros(reset_keys.shape[0], bool)
 
         def body(carry, _):
             state, done, success = carry
@@ -62,6 +70,20 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
 
         (_, _, success), (trs, alive) = jax.lax.scan(body, (state, false, false), None,
                                                      length=horizon)
+        return success, trs, alive
+
+    def collect(key: jax.Array, template: ReplayState) -> ReplayState:
+        reset_keys = jax.random.split(key, attempts)
+        if chunk == attempts:
+            success, trs, alive = episodes(reset_keys)
+        else:  # chunk c holds attempts c * chunk ...; put them back in attempt order
+            n_chunks = attempts // chunk
+            success, trs, alive = jax.lax.map(
+                episodes, reset_keys.reshape(n_chunks, chunk, *reset_keys.shape[1:]))
+            success = success.reshape(attempts)
+            trs, alive = jax.tree.map(
+                lambda x: jnp.moveaxis(x, 0, 1).reshape(horizon, attempts, *x.shape[3:]),
+                (trs, alive))
         chosen = success & (jnp.cumsum(success) <= cfg.demo_episodes)  # [attempts]
         keep = (alive & chosen[None]).reshape(-1)  # [horizon * attempts]
         flat = jax.tree.map(lambda x: x.reshape(horizon * attempts, *x.shape[2:]), trs)

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 CPU_MAX_BATCH = 64
 
 
-def _chunk_size(num_episodes: int, max_batch: int | None) -> int:
+def chunk_size(num_episodes: int, max_batch: int | None) -> int:
     """The largest divisor of num_episodes that is at most max_batch (CPU default above)."""
     if max_batch is None:
         max_batch = CPU_MAX_BATCH if jax.default_backend() == "cpu" else num_episodes
@@ -122,7 +122,7 @@ def evaluate(
     """
     horizon = max_steps or env.config.episode_length
     step_limit = horizon if step_limit is None else step_limit
-    chunk = _chunk_size(num_episodes, max_batch)
+    chunk = chunk_size(num_episodes, max_batch)
     reset_keys = jax.random.split(key, num_episodes)
     # [horizon, episodes]: episode i's key at each step, whatever chunk it runs in
     step_keys = (None if policy_key is None else

@@ -69,6 +69,18 @@ def test_demos_are_whole_successful_episodes():
     assert demos.batch_size == 8 and int(demos.is_demo.sum()) == 8  # 12.5% of a batch of 64
 
 
+def test_demos_in_chunks_are_the_demos_of_one_batch():
+    """Sequential chunks of attempts (the CPU default) keep the episodes and their order."""
+    cfg = dataclasses.replace(CFG, algo="ddpgfd", demo_episodes=5, demo_attempts=40)
+    env = ToyEnv()
+    template = jax.eval_shape(make_train(cfg, env, CONTROLLERS).init, jax.random.key(0)).replay
+    template = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), template)
+    whole, chunked = (jax.jit(make_demos(cfg, env, CONTROLLERS[0], max_batch=b).collect)(
+        jax.random.key(3), template) for b in (40, 8))
+    assert float(np.asarray(whole.data.reward).sum()) == 5  # five whole episodes
+    jax.tree.map(np.testing.assert_array_equal, whole, chunked)
+
+
 @pytest.mark.parametrize("algo", ["ddpgfd", "residual"])
 def test_each_algo_trains_on_the_toy_env(algo):
     cfg = dataclasses.replace(CFG, algo=algo, total_steps=800, demo_episodes=20,
