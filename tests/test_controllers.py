@@ -64,27 +64,25 @@ def test_actions_stay_in_range():
             assert a.shape == (256, 5) and bool(jnp.all(jnp.abs(a) <= 1.0))
 
 
-# Fixed easy starts: objects far apart (the carried object has risen clear of the cup rim by the
-# time it gets there) and square to the hand.
-STARTS = {
-    "stacking": ([[0.5, 0.08], [0.6, -0.08]], [0.0, 0.2]),
-    "block_cup": ([[0.45, 0.12], [0.65, -0.1]], [0.0, 0.0]),
-    "cup_cup": ([[0.517, 0.005], [0.565, 0.125]], [0.773, -0.657]),
-}
+# Successes each default controller must reach on 16 seeded random starts (measured on a 2-core
+# AMD EPYC, XLA:CPU: 16, 15 and 6 of 16; their 1000-episode rates are about 94%, 89% and 48%).
+# A count over many starts, not one chosen start: a marginal episode can flip with the host CPU
+# under fast math (one chosen cup-cup start, solved on other hosts, failed on an AVX2-only one
+# with the same packages).
+MIN_SUCCESSES = {"stacking": 12, "block_cup": 12, "cup_cup": 3}
 
 
-@pytest.mark.parametrize("task", list(STARTS))
-def test_default_controller_solves_a_fixed_start(task):
+@pytest.mark.parametrize("task", list(MIN_SUCCESSES))
+def test_default_controller_solves_random_starts(task):
     env = make_env(task)
     policy = make_controller(task)
-    xy, yaw = map(jnp.asarray, STARTS[task])
 
-    def run():
+    def run(keys):
         def body(s, _):
-            s = env.step(s, policy(s.obs))
+            s = jax.vmap(env.step)(s, jax.vmap(policy)(s.obs))
             return s, s.success
 
-        return jax.lax.scan(body, env.reset_to(xy, yaw), None, length=100)[1]
+        return jax.lax.scan(body, jax.vmap(env.reset)(keys), None, length=100)[1]
 
-    success = np.asarray(jax.jit(run)())
-    assert success.any(), f"{task}: no success within 100 steps"
+    success = np.asarray(jax.jit(run)(jax.random.split(jax.random.key(0), 16))).any(axis=0)
+    assert success.sum() >= MIN_SUCCESSES[task], f"{task}: {success.sum()} of 16 starts solved"
