@@ -28,8 +28,9 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
                max_batch: int | None = None) -> Demos:
     """Builds the demo collector of a run.
 
-    `collect(key, template)` runs `demo_attempts` noise-free episodes of `controller` at once and
-    keeps every transition (up to each episode's end) of the first `demo_episodes` that succeed.
+    `collect(key, template)` runs `demo_attempts` noise-free episodes of `controller` (at once,
+    or in chunks of at most `max_batch`) and keeps every transition (up to each episode's end)
+    of the first `demo_episodes` that succeed.
 
     Args:
       cfg: the run's config (demo_episodes, demo_attempts, demo_fraction, batch size).
