@@ -52,15 +52,13 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
     attempts, horizon = cfg.demo_attempts, cfg.episode_length
     chunk = chunk_size(attempts, max_batch)
 
-    def episodes(reset_keys: jax.Array):
-        """[N] keys -> (success [N], transitions [horizon, N, ...], alive [horizon, N])."""
-        state = jax.vmap(env.reset)(reset_keys)
-        false = jnp.zeros(reset_keys.shape[0], bool)
+    def episode(reset_key: jax.Array):
+        """One attempt: (success [], transitions [horizon, ...], alive [horizon])."""
 
         def body(carry, _):
             state, done, success = carry
-            action = jax.vmap(controller)(state.obs)
-            nxt = jax.vmap(env.step)(state, action)
+            action = controller(state.obs)
+            nxt = env.step(state, action)
             tr = Transition(obs=state.obs, action=action, reward=nxt.reward,
                             terminated=nxt.terminated, truncated=nxt.truncated, next_obs=nxt.obs,
                             t=state.t)
@@ -69,22 +67,15 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
             done = done | nxt.terminated | nxt.truncated
             return (nxt, done, success), (tr, alive)
 
-        (_, _, success), (trs, alive) = jax.lax.scan(body, (state, false, false), None,
-                                                     length=horizon)
+        start = (env.reset(reset_key), jnp.bool_(False), jnp.bool_(False))
+        (_, _, success), (trs, alive) = jax.lax.scan(body, start, None, length=horizon)
         return success, trs, alive
 
     def collect(key: jax.Array, template: ReplayState) -> ReplayState:
-        reset_keys = jax.random.split(key, attempts)
-        if chunk == attempts:
-            success, trs, alive = episodes(reset_keys)
-        else:  # chunk c holds attempts c * chunk ...; put them back in attempt order
-            n_chunks = attempts // chunk
-            success, trs, alive = jax.lax.map(
-                episodes, reset_keys.reshape(n_chunks, chunk, *reset_keys.shape[1:]))
-            success = success.reshape(attempts)
-            trs, alive = jax.tree.map(
-                lambda x: jnp.moveaxis(x, 0, 1).reshape(horizon, attempts, *x.shape[3:]),
-                (trs, alive))
+        # vmapped over chunks of `chunk` attempts, the chunks in sequence: [attempts, ...]
+        success, trs, alive = jax.lax.map(episode, jax.random.split(key, attempts),
+                                          batch_size=chunk)
+        trs, alive = jax.tree.map(lambda x: jnp.moveaxis(x, 0, 1), (trs, alive))  # time first
         chosen = success & (jnp.cumsum(success) <= cfg.demo_episodes)  # [attempts]
         keep = (alive & chosen[None]).reshape(-1)  # [horizon * attempts]
         flat = jax.tree.map(lambda x: x.reshape(horizon * attempts, *x.shape[2:]), trs)
