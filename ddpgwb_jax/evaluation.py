@@ -52,8 +52,8 @@ class Tally(NamedTuple):
     ret: jax.Array  # [E] float
 
 
-def start_tally(num_episodes: int) -> Tally:
-    """A tally of `num_episodes` episodes, none ended yet."""
+def start_tally(num_episodes: int | tuple) -> Tally:
+    """A tally of `num_episodes` episodes (`()`: one, unbatched), none ended yet."""
     no = jnp.zeros(num_episodes, bool)
     return Tally(no, no, no, jnp.zeros(num_episodes, jnp.int32), jnp.zeros(num_episodes))
 
@@ -124,31 +124,25 @@ def evaluate(
     step_limit = horizon if step_limit is None else step_limit
     chunk = chunk_size(num_episodes, max_batch)
     reset_keys = jax.random.split(key, num_episodes)
-    # [horizon, episodes]: episode i's key at each step, whatever chunk it runs in
+    # [episodes, horizon]: episode i's policy key at each step, whatever chunk it runs in
     step_keys = (None if policy_key is None else
-                 jax.vmap(lambda k: jax.random.split(k, num_episodes))(
-                     jax.random.split(policy_key, horizon)))
+                 jnp.swapaxes(jax.vmap(lambda k: jax.random.split(k, num_episodes))(
+                     jax.random.split(policy_key, horizon)), 0, 1))
 
-    def run(reset_keys, step_keys):
-        state = jax.vmap(env.reset)(reset_keys)
+    def episode(reset_key, keys):
+        """One episode from its reset key and its policy keys [horizon] (or None)."""
 
-        def body(carry, keys):
+        def body(carry, key):
             state, tally = carry
-            inputs = [state.obs] if render is None else [state.obs, jax.vmap(render)(state.data)]
-            if keys is not None:
-                inputs.append(keys)
-            state = jax.vmap(env.step)(state, jax.vmap(policy)(*inputs))
+            inputs = [state.obs] if render is None else [state.obs, render(state.data)]
+            if key is not None:
+                inputs.append(key)
+            state = env.step(state, policy(*inputs))
             return (state, advance(tally, state, step_limit)), None
 
-        (_, tally), _ = jax.lax.scan(body, (state, start_tally(reset_keys.shape[0])), step_keys,
-                                     length=horizon)
+        start = (env.reset(reset_key), start_tally(()))
+        (_, tally), _ = jax.lax.scan(body, start, keys, length=horizon)
         return metrics_of(tally)
 
-    if chunk == num_episodes:
-        return run(reset_keys, step_keys)
-    n_chunks = num_episodes // chunk
-    chunks = (reset_keys.reshape(n_chunks, chunk, *reset_keys.shape[1:]),
-              None if step_keys is None else
-              jnp.moveaxis(step_keys.reshape(horizon, n_chunks, chunk, *step_keys.shape[2:]), 1, 0))
-    out = jax.lax.map(lambda a: run(*a), chunks)
-    return jax.tree.map(lambda x: x.reshape(num_episodes, *x.shape[2:]), out)
+    # vmapped over chunks of `chunk` episodes, the chunks in sequence: [episodes, ...]
+    return jax.lax.map(lambda a: episode(*a), (reset_keys, step_keys), batch_size=chunk)
