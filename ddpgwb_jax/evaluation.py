@@ -126,8 +126,8 @@ def evaluate(
     reset_keys = jax.random.split(key, num_episodes)
     # [episodes, horizon]: episode i's policy key at each step, whatever chunk it runs in
     step_keys = (None if policy_key is None else
-                 jnp.swapaxes(jax.vmap(lambda k: jax.random.split(k, num_episodes))(
-                     jax.random.split(policy_key, horizon)), 0, 1))
+                 jax.vmap(lambda k: jax.random.split(k, num_episodes), out_axes=1)(
+                     jax.random.split(policy_key, horizon)))
 
     def episode(reset_key, keys):
         """One episode from its reset key and its policy keys [horizon] (or None)."""
