@@ -4,6 +4,7 @@
   python benchmarks/train_speed.py --seeds 64 --unroll 1,4       # the update scan unrolled
   python benchmarks/train_speed.py --seeds 64 --precision default,float32    # matmul precision
   python benchmarks/train_speed.py --seeds 64 --net-dtype float32,bfloat16    # bf16 hidden layers
+  python benchmarks/train_speed.py --seeds 64 --set agent.flat_opt=true       # one Adam vector
   python benchmarks/train_speed.py --split --task stacking --seeds 5
   python benchmarks/train_speed.py --seeds 5 --updates 100 --image-dtype float32,bfloat16
   python benchmarks/train_speed.py --split --seeds 5 --set obs=image update_ratio=0.5 \
@@ -64,16 +65,18 @@ PRECISIONS = ("default", "tensorfloat32", "float32")
 
 
 def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unroll: int = 1,
-                precision: str = "default", net_dtype: str = "float32") -> dict:
+                precision: str = "default", net_dtype: str = "float32",
+                overrides: tuple = ()) -> dict:
     """Updates/s over `num_seeds` vmapped seeds.
 
     `precision` is the float32 matmul precision the programs are traced with
     (`jax.default_matmul_precision`; "default": the backend's, TF32 on recent NVIDIA cards);
-    `net_dtype` the compute dtype of the networks' hidden layers (`agent.net_dtype`).
+    `net_dtype` the compute dtype of the networks' hidden layers (`agent.net_dtype`);
+    `overrides` further training overrides that shape the agent (e.g. agent.flat_opt=true).
     """
     cfg = AgentConfig()
     env = make_env("stacking")  # the agent of a default stacking run (its inputs included)
-    agent = agent_for(resolve([f"agent.net_dtype={net_dtype}"]), env,
+    agent = agent_for(resolve([f"agent.net_dtype={net_dtype}", *overrides]), env,
                       [make_controller("stacking")])
     buffer = make_buffer(capacity, cfg.batch_size)
 
@@ -102,7 +105,7 @@ def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unrol
     with jax.default_matmul_precision(None if precision == "default" else precision):
         seconds, compile_s = timed(jax.jit(jax.vmap(run)), *state)
     return {"seeds": num_seeds, "updates_per_seed": num_updates, "unroll": unroll,
-            "precision": precision, "net_dtype": net_dtype,
+            "precision": precision, "net_dtype": net_dtype, "overrides": list(overrides),
             "seconds": round(seconds, 3),
             "compile_s": round(compile_s, 1),
             "updates_per_s": round(num_seeds * num_updates / seconds)}
@@ -216,7 +219,8 @@ def main() -> None:
     parser.add_argument("--image-size", type=int, default=128)
     parser.add_argument("--task", default="stacking")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                        help="--split: training overrides of the timed run (e.g. obs=image)")
+                        help="training overrides of the timed run (--split, e.g. obs=image) "
+                             "or of the timed agent (e.g. agent.flat_opt=true)")
     parser.add_argument("--out", default=str(ROOT / "results" / "train_speed.json"))
     args = parser.parse_args()
     for p in args.precision.split(","):
@@ -227,11 +231,10 @@ def main() -> None:
         for d in filter(None, given.split(",")):
             if d not in COMPUTE_DTYPES:
                 parser.error(f"unknown {what} {d!r}; valid: {', '.join(COMPUTE_DTYPES)}")
-    if args.split:
-        try:  # a bad task or override fails here, before any compiling
-            resolve([f"task={args.task}", *args.set])
-        except ValueError as err:
-            parser.error(str(err))
+    try:  # a bad task or override fails here, before any compiling
+        resolve([f"task={args.task}", *args.set])
+    except ValueError as err:
+        parser.error(str(err))
     seeds = [int(s) for s in args.seeds.split(",")]
     path = Path(args.out)
     doc = json.loads(path.read_text()) if path.exists() else {}
@@ -271,17 +274,19 @@ def main() -> None:
             r for r in entry.get("image_updates", [])
             if (r["seeds"], r["image_size"], r["image_dtype"]) not in new] + rows
     else:
-        print("| seeds | unroll | precision | net dtype | updates/seed | s | "
+        print("| seeds | unroll | precision | net dtype | overrides | updates/seed | s | "
               "updates/s (all seeds) |")
-        print("|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|")
         rows = []
         for s in seeds:
             for u in (int(x) for x in args.unroll.split(",")):
                 for p in args.precision.split(","):
                     for d in args.net_dtype.split(","):
-                        r = update_rate(s, args.updates, unroll=u, precision=p, net_dtype=d)
+                        r = update_rate(s, args.updates, unroll=u, precision=p, net_dtype=d,
+                                        overrides=tuple(args.set))
                         rows.append(r)
-                        print(f"| {s} | {u} | {p} | {d} | {r['updates_per_seed']} | "
+                        print(f"| {s} | {u} | {p} | {d} | {' '.join(args.set) or '-'} | "
+                              f"{r['updates_per_seed']} | "
                               f"{r['seconds']} | {r['updates_per_s']:,} |", flush=True)
         entry["updates"] = rows
     path.write_text(json.dumps(doc, indent=2) + "\n")

@@ -48,6 +48,9 @@ class AgentConfig:
     # compute dtype of the state actor's and the critic's hidden layers (float32 or bfloat16;
     # parameters, output layers and losses stay float32)
     net_dtype: str = "float32"
+    # Adam over each network's parameters raveled into one vector (optax.flatten): the same
+    # elementwise arithmetic in fewer, larger kernels per update
+    flat_opt: bool = False
 
 
 @dataclasses.dataclass(frozen=True)

@@ -38,6 +38,26 @@ def test_updates_lower_the_critic_loss_and_move_targets_by_tau(key):
     assert int(new.steps) == 51
 
 
+def test_flat_opt_takes_the_same_steps_as_adam_per_leaf(key):
+    data = batch(jax.random.key(1))
+    runs = []
+    for flat in (False, True):
+        agent = make_agent(AgentConfig(hidden=16, flat_opt=flat), OBS, ACT, BASES)
+        state = agent.init(key)
+        update = jax.jit(agent.update)
+        for _ in range(5):
+            state, _ = update(state, data)
+        runs.append(state)
+    tree, flat = runs
+    assert jax.tree.structure(flat.actor_opt_state) != jax.tree.structure(tree.actor_opt_state)
+    moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), tree.critic_params,
+                         agent.init(key).critic_params)
+    assert min(jax.tree.leaves(moved)) > 1e-4  # five Adam steps of about 1e-3 each
+    for a, b in zip(jax.tree.leaves((tree.actor_params, tree.critic_params)),
+                    jax.tree.leaves((flat.actor_params, flat.critic_params)), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
 def test_explore_takes_a_base_action_with_probability_epsilon(key):
     agent = make_agent(AgentConfig(hidden=16, noise_std=0.0), OBS, ACT, BASES)
     state = agent.init(key)

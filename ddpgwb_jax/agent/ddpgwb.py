@@ -147,7 +147,10 @@ def make_agent(
     def q_value(critic_params, net_obs: jax.Array, action: jax.Array) -> jax.Array:
         return critic.apply(critic_params, net_input(net_obs), action)
 
-    actor_opt, critic_opt = optax.adam(cfg.actor_lr), optax.adam(cfg.critic_lr)
+    def adam(lr: float) -> optax.GradientTransformation:
+        return optax.flatten(optax.adam(lr)) if cfg.flat_opt else optax.adam(lr)
+
+    actor_opt, critic_opt = adam(cfg.actor_lr), adam(cfg.critic_lr)
 
     def base_actions(obs: jax.Array) -> jax.Array:
         """[..., obs_dim] -> [..., K, act_dim]."""
