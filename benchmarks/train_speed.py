@@ -200,6 +200,11 @@ def _split_key(row: dict) -> tuple:
     return row["task"], row["seeds"], tuple(row.get("overrides", ()))
 
 
+def _update_key(row: dict) -> tuple:
+    return (row["seeds"], row["unroll"], row["precision"], row.get("net_dtype", "float32"),
+            tuple(row.get("overrides", ())))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="1,8,32,64")
@@ -282,13 +287,16 @@ def main() -> None:
             for u in (int(x) for x in args.unroll.split(",")):
                 for p in args.precision.split(","):
                     for d in args.net_dtype.split(","):
-                        r = update_rate(s, args.updates, unroll=u, precision=p, net_dtype=d,
-                                        overrides=tuple(args.set))
+                        r = {**update_rate(s, args.updates, unroll=u, precision=p,
+                                           net_dtype=d, overrides=tuple(args.set)), **stamp}
                         rows.append(r)
                         print(f"| {s} | {u} | {p} | {d} | {' '.join(args.set) or '-'} | "
                               f"{r['updates_per_seed']} | "
                               f"{r['seconds']} | {r['updates_per_s']:,} |", flush=True)
-        entry["updates"] = rows
+        # a row replaces the card's earlier row of the same settings
+        new = {_update_key(r) for r in rows}
+        entry["updates"] = [r for r in entry.get("updates", [])
+                            if _update_key(r) not in new] + rows
     path.write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {path}")
 

@@ -47,6 +47,15 @@ def test_split_with_a_bad_override_is_one_line_and_writes_nothing(tmp_path):
     assert "Traceback" not in proc.stderr and not out.exists()
 
 
+def test_update_rate_with_a_bad_override_is_one_line_and_writes_nothing(tmp_path):
+    out = tmp_path / "speed.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "train_speed.py"),
+                           "--seeds", "1", "--set", "agent.flat_opt=maybe", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "agent.flat_opt" in proc.stderr.splitlines()[-1]
+    assert "Traceback" not in proc.stderr and not out.exists()
+
+
 def test_the_cnn_benchmark_compares_equal_gradients():
     path = ROOT / "benchmarks" / "cnn_vmap.py"
     spec = importlib.util.spec_from_file_location("cnn_vmap", path)
