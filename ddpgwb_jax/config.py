@@ -49,7 +49,7 @@ class AgentConfig:
     # parameters, output layers and losses stay float32)
     net_dtype: str = "float32"
     # Adam over each network's parameters raveled into one vector (optax.flatten): the same
-    # elementwise arithmetic in fewer, larger kernels per update
+    # elementwise arithmetic on one array per network instead of one per weight and bias
     flat_opt: bool = False
 
 
