@@ -26,6 +26,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ddpgwb_jax import _xla  # noqa: E402
@@ -36,7 +37,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from ddpgwb_jax.buffer import make_buffer  # noqa: E402
-from ddpgwb_jax.config import COMPUTE_DTYPES, AgentConfig, resolve  # noqa: E402
+from ddpgwb_jax.config import COMPUTE_DTYPES, resolve  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
@@ -74,11 +75,10 @@ def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unrol
     `net_dtype` the compute dtype of the networks' hidden layers (`agent.net_dtype`);
     `overrides` further training overrides that shape the agent (e.g. agent.flat_opt=true).
     """
-    cfg = AgentConfig()
+    cfg = resolve([f"agent.net_dtype={net_dtype}", *overrides])
     env = make_env("stacking")  # the agent of a default stacking run (its inputs included)
-    agent = agent_for(resolve([f"agent.net_dtype={net_dtype}", *overrides]), env,
-                      [make_controller("stacking")])
-    buffer = make_buffer(capacity, cfg.batch_size)
+    agent = agent_for(cfg, env, [make_controller("stacking")])
+    buffer = make_buffer(capacity, cfg.agent.batch_size)
 
     def setup(key):
         k_agent, k_data = jax.random.split(key)
@@ -196,8 +196,18 @@ def period_split(task: str, num_seeds: int, overrides: tuple[str, ...] = ()) -> 
     return out
 
 
+def _merge(entry: dict, field: str, rows: list, key: Callable[[dict], tuple]) -> None:
+    """entry[field] += rows, each replacing the card's earlier row of the same key."""
+    new = {key(r) for r in rows}
+    entry[field] = [r for r in entry.get(field, []) if key(r) not in new] + rows
+
+
 def _split_key(row: dict) -> tuple:
     return row["task"], row["seeds"], tuple(row.get("overrides", ()))
+
+
+def _image_key(row: dict) -> tuple:
+    return row["seeds"], row["image_size"], row["image_dtype"]
 
 
 def _update_key(row: dict) -> tuple:
@@ -250,10 +260,7 @@ def main() -> None:
     entry.update(stamp)
     if args.split:
         rows = [{**period_split(args.task, s, tuple(args.set)), **stamp} for s in seeds]
-        # a row replaces the card's earlier row of the same task, seeds and overrides
-        new = {_split_key(r) for r in rows}
-        entry["period_split"] = [r for r in entry.get("period_split", [])
-                                 if _split_key(r) not in new] + rows
+        _merge(entry, "period_split", rows, _split_key)
         print("| task | overrides | seeds | envs/seed | collect s | update s | eval s | period, "
               "separate eval s | period, overlapped eval s | env-steps/s | updates/s | "
               "periods | run s from periods |")
@@ -274,10 +281,7 @@ def main() -> None:
                 rows.append(r)
                 print(f"| {s} | 2 x {r['image_size']}^2 | {d} | {r['updates_per_seed']} | "
                       f"{r['seconds']} | {r['updates_per_s']:,} |", flush=True)
-        new = {(r["seeds"], r["image_size"], r["image_dtype"]) for r in rows}
-        entry["image_updates"] = [
-            r for r in entry.get("image_updates", [])
-            if (r["seeds"], r["image_size"], r["image_dtype"]) not in new] + rows
+        _merge(entry, "image_updates", rows, _image_key)
     else:
         print("| seeds | unroll | precision | net dtype | overrides | updates/seed | s | "
               "updates/s (all seeds) |")
@@ -293,10 +297,7 @@ def main() -> None:
                         print(f"| {s} | {u} | {p} | {d} | {' '.join(args.set) or '-'} | "
                               f"{r['updates_per_seed']} | "
                               f"{r['seconds']} | {r['updates_per_s']:,} |", flush=True)
-        # a row replaces the card's earlier row of the same settings
-        new = {_update_key(r) for r in rows}
-        entry["updates"] = [r for r in entry.get("updates", [])
-                            if _update_key(r) not in new] + rows
+        _merge(entry, "updates", rows, _update_key)
     path.write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {path}")
 

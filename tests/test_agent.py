@@ -43,7 +43,7 @@ def test_flat_opt_takes_the_same_steps_as_adam_per_leaf(key):
     runs = []
     for flat in (False, True):
         agent = make_agent(AgentConfig(hidden=16, flat_opt=flat), OBS, ACT, BASES)
-        state = agent.init(key)
+        start = state = agent.init(key)
         update = jax.jit(agent.update)
         for _ in range(5):
             state, _ = update(state, data)
@@ -51,7 +51,7 @@ def test_flat_opt_takes_the_same_steps_as_adam_per_leaf(key):
     tree, flat = runs
     assert jax.tree.structure(flat.actor_opt_state) != jax.tree.structure(tree.actor_opt_state)
     moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), tree.critic_params,
-                         agent.init(key).critic_params)
+                         start.critic_params)  # both agents start from the same parameters
     assert min(jax.tree.leaves(moved)) > 1e-4  # five Adam steps of about 1e-3 each
     for a, b in zip(jax.tree.leaves((tree.actor_params, tree.critic_params)),
                     jax.tree.leaves((flat.actor_params, flat.critic_params)), strict=True):
