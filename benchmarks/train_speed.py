@@ -112,14 +112,14 @@ def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unrol
 
 
 def image_update_rate(num_seeds: int, num_updates: int, dtype: str = "float32",
-                      size: int = 128) -> dict:
+                      size: int = 128, overrides: tuple = ()) -> dict:
     """Updates/s of the image agent's update (CNN actor, state critic) over vmapped seeds.
 
     Each seed updates on its own fixed batch of 256 random transitions with random uint8 frames
     (two views of `size` x `size`): the networks' work of a training update, without the
-    buffer's gather of the frames.
+    buffer's gather of the frames. `overrides`: as for `update_rate`.
     """
-    cfg = resolve(["obs=image", f"image_size={size}", f"agent.image_dtype={dtype}"])
+    cfg = resolve(["obs=image", f"image_size={size}", f"agent.image_dtype={dtype}", *overrides])
     env = make_env("stacking")
     shape = (2, size, size, 3)
     agent = agent_for(cfg, env, [make_controller("stacking")], image_shape=shape)
@@ -146,7 +146,8 @@ def image_update_rate(num_seeds: int, num_updates: int, dtype: str = "float32",
     state = jax.jit(jax.vmap(setup))(seed_keys(dataclasses.replace(cfg, seeds=num_seeds)))
     seconds, compile_s = timed(jax.jit(jax.vmap(run)), *state)
     return {"obs": "image", "image_size": size, "image_dtype": dtype, "seeds": num_seeds,
-            "updates_per_seed": num_updates, "seconds": round(seconds, 3),
+            "overrides": list(overrides), "updates_per_seed": num_updates,
+            "seconds": round(seconds, 3),
             "compile_s": round(compile_s, 1),
             "updates_per_s": round(num_seeds * num_updates / seconds)}
 
@@ -207,7 +208,7 @@ def _split_key(row: dict) -> tuple:
 
 
 def _image_key(row: dict) -> tuple:
-    return row["seeds"], row["image_size"], row["image_dtype"]
+    return row["seeds"], row["image_size"], row["image_dtype"], tuple(row.get("overrides", ()))
 
 
 def _update_key(row: dict) -> tuple:
@@ -272,14 +273,17 @@ def main() -> None:
                   f"{r['env_steps_per_s']:,} | {r['updates_per_s']:,} | {r['evaluations']} | "
                   f"{r['run_s_from_periods']:,} |", flush=True)
     elif args.image_dtype:
-        print("| seeds | image | CNN dtype | updates/seed | s | updates/s (all seeds) |")
-        print("|---|---|---|---|---|---|")
+        print("| seeds | image | CNN dtype | overrides | updates/seed | s | "
+              "updates/s (all seeds) |")
+        print("|---|---|---|---|---|---|---|")
         rows = []
         for s in seeds:
             for d in args.image_dtype.split(","):
-                r = {**image_update_rate(s, args.updates, d, args.image_size), **stamp}
+                r = {**image_update_rate(s, args.updates, d, args.image_size,
+                                         tuple(args.set)), **stamp}
                 rows.append(r)
-                print(f"| {s} | 2 x {r['image_size']}^2 | {d} | {r['updates_per_seed']} | "
+                print(f"| {s} | 2 x {r['image_size']}^2 | {d} | "
+                      f"{' '.join(r['overrides']) or '-'} | {r['updates_per_seed']} | "
                       f"{r['seconds']} | {r['updates_per_s']:,} |", flush=True)
         _merge(entry, "image_updates", rows, _image_key)
     else:
@@ -294,7 +298,7 @@ def main() -> None:
                         r = {**update_rate(s, args.updates, unroll=u, precision=p,
                                            net_dtype=d, overrides=tuple(args.set)), **stamp}
                         rows.append(r)
-                        print(f"| {s} | {u} | {p} | {d} | {' '.join(args.set) or '-'} | "
+                        print(f"| {s} | {u} | {p} | {d} | {' '.join(r['overrides']) or '-'} | "
                               f"{r['updates_per_seed']} | "
                               f"{r['seconds']} | {r['updates_per_s']:,} |", flush=True)
         _merge(entry, "updates", rows, _update_key)
