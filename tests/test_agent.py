@@ -40,18 +40,22 @@ def test_updates_lower_the_critic_loss_and_move_targets_by_tau(key):
 
 def test_flat_opt_takes_the_same_steps_as_adam_per_leaf(key):
     data = batch(jax.random.key(1))
-    runs = []
+    starts, runs = [], []
     for flat in (False, True):
         agent = make_agent(AgentConfig(hidden=16, flat_opt=flat), OBS, ACT, BASES)
-        start = state = agent.init(key)
+        state = agent.init(key)
+        starts.append(state)
         update = jax.jit(agent.update)
         for _ in range(5):
             state, _ = update(state, data)
         runs.append(state)
     tree, flat = runs
     assert jax.tree.structure(flat.actor_opt_state) != jax.tree.structure(tree.actor_opt_state)
+    start = starts[0]
+    jax.tree.map(np.testing.assert_array_equal, (start.actor_params, start.critic_params),
+                 (starts[1].actor_params, starts[1].critic_params))  # the same start for both
     moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), tree.critic_params,
-                         start.critic_params)  # both agents start from the same parameters
+                         start.critic_params)
     assert min(jax.tree.leaves(moved)) > 1e-4  # five Adam steps of about 1e-3 each
     for a, b in zip(jax.tree.leaves((tree.actor_params, tree.critic_params)),
                     jax.tree.leaves((flat.actor_params, flat.critic_params)), strict=True):
