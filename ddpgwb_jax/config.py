@@ -88,7 +88,7 @@ class TrainConfig:
     devices: str = "all"  # local devices to shard the seeds over: "all" or a count
     demo_episodes: int = 500  # ddpgfd: successful base-controller episodes in the demo buffer
     demo_attempts: int = 2000  # ddpgfd: base-controller episodes run (at once) to find them
-    demo_fraction: float = 0.125  # ddpgfd: share of every batch drawn from the demos
+    demo_batch: int = 128  # ddpgfd: demo rows appended to the agent's batch_size rows (SPEC §4)
     obs: str = "state"  # what the actor sees: state (20-D) or image (two views + proprio)
     image_size: int = 128  # obs=image: height and width of each view in pixels
     agent: AgentConfig = AgentConfig()
@@ -154,7 +154,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
                          f"{', '.join(CONTROLLER_VARIANTS)}")
     positive = ["seeds", "total_steps", "num_envs", "collect_steps", "episode_length", "eval_every",
                 "eval_episodes", "test_episodes", "demo_episodes",
-                "demo_attempts"]
+                "demo_attempts", "demo_batch"]
     for name in positive:
         if getattr(cfg, name) < 1:
             raise ValueError(f"{name} must be a positive integer, got {getattr(cfg, name)}")
@@ -163,8 +163,6 @@ def validate(cfg: TrainConfig) -> TrainConfig:
                          f"({cfg.eval_episodes})")
     if cfg.devices != "all" and not (cfg.devices.isdigit() and int(cfg.devices) > 0):
         raise ValueError(f"devices must be 'all' or a positive count, got {cfg.devices!r}")
-    if not 0 < cfg.demo_fraction < 1:
-        raise ValueError(f"demo_fraction must lie in (0, 1), got {cfg.demo_fraction}")
     if cfg.obs not in OBS_KINDS:
         raise ValueError(f"unknown obs {cfg.obs!r}; valid obs: {', '.join(OBS_KINDS)}")
     if cfg.eval_overlap not in OVERLAP:

@@ -19,8 +19,8 @@ class Demos(NamedTuple):
     """The demo buffer's functions and how a mixed batch is laid out."""
 
     buffer: Buffer  # samples the demo rows of every batch
-    batch_size: int  # demo rows per batch (the first rows)
-    is_demo: jax.Array  # [B] bool: True for the demo rows
+    batch_size: int  # demo rows per batch (the first rows, before the agent's batch_size rows)
+    is_demo: jax.Array  # [demo_batch + batch_size] bool: True for the demo rows
     collect: Callable[[jax.Array, ReplayState], ReplayState]
 
 
@@ -33,7 +33,7 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
     of the first `demo_episodes` that succeed.
 
     Args:
-      cfg: the run's config (demo_episodes, demo_attempts, demo_fraction, batch size).
+      cfg: the run's config (demo_episodes, demo_attempts, demo_batch, batch size).
       env: the task's env.
       controller: the base controller that demonstrates.
       max_batch: most episodes stepped at once; more run as sequential chunks, with the same
@@ -44,9 +44,7 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
     Returns:
       Demos.
     """
-    n_demo = max(1, round(cfg.demo_fraction * cfg.agent.batch_size))
-    if n_demo >= cfg.agent.batch_size:
-        raise ValueError("demo_fraction leaves no agent transitions in a batch")
+    n_demo = cfg.demo_batch
     capacity = cfg.demo_episodes * cfg.episode_length
     buffer = make_buffer(capacity, n_demo, min_size=1)
     attempts, horizon = cfg.demo_attempts, cfg.episode_length
@@ -86,5 +84,5 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
         size = jnp.minimum(jnp.sum(keep), capacity).astype(jnp.int32)
         return ReplayState(data=data, ptr=size % capacity, size=size)
 
-    is_demo = jnp.arange(cfg.agent.batch_size) < n_demo
+    is_demo = jnp.arange(n_demo + cfg.agent.batch_size) < n_demo
     return Demos(buffer=buffer, batch_size=n_demo, is_demo=is_demo, collect=collect)

@@ -95,23 +95,27 @@ def evaluate_controllers(task: str, variants, cfg: EvaluateConfig) -> dict:
     """Evaluates base-controller variants of one task with a single compiled program."""
     import jax
 
-    from ddpgwb_jax.controllers import CONTROLLERS, template_action
+    from ddpgwb_jax.controllers import CONTROLLERS, controller_law
     from ddpgwb_jax.envs import EnvConfig, make_env
     from ddpgwb_jax.evaluation import evaluate
 
     horizon = max(cfg.episode_length, cfg.ensemble_length)
     env = make_env(task, EnvConfig(episode_length=horizon))
     chunk = cfg.chunk or cfg.episodes
+    compiled = {}  # per control law: numbers and limit are traced, so its variants share one
 
-    def run(params, limit, key):  # numbers and limit are traced: all variants share one compile
-        policy = lambda obs: template_action(obs, params)  # noqa: E731
-        return evaluate(policy, env, key, chunk, step_limit=limit)
+    def runner(law):
+        def run(params, limit, key):
+            policy = lambda obs: law(obs, params)  # noqa: E731
+            return evaluate(policy, env, key, chunk, step_limit=limit)
 
-    fn = jax.jit(run)
+        return compiled.setdefault(law, jax.jit(run))
+
     out = {}
     for v in variants:
-        limit = cfg.episode_length if v == "default" else cfg.ensemble_length
-        out[v] = _chunked(fn, cfg, limit, CONTROLLERS[task][v], limit)
+        limit = cfg.ensemble_length if v in ("base0", "base1") else cfg.episode_length
+        params = CONTROLLERS[task][v]
+        out[v] = _chunked(runner(controller_law(params)), cfg, limit, params, limit)
     return out
 
 
@@ -124,7 +128,7 @@ def make_policy(task: str, policy: str, cfg: EvaluateConfig):
     from ddpgwb_jax.envs import EnvConfig, make_env
 
     if policy in VARIANTS:
-        limit = cfg.episode_length if policy == "default" else cfg.ensemble_length
+        limit = cfg.ensemble_length if policy in ("base0", "base1") else cfg.episode_length
         return make_env(task, EnvConfig(episode_length=limit)), make_controller(task, policy), None
     from ddpgwb_jax.policies import load_policy
 

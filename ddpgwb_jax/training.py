@@ -202,8 +202,8 @@ def make_train(cfg: TrainConfig, env=None,
         sample = her.make_her_sampler(cfg.buffer_capacity, cfg.agent.batch_size, cfg.num_envs,
                                       cfg.episode_length, goal_offset)
     demo = make_demos(cfg, env, controllers[0]) if cfg.algo == "ddpgfd" else None
-    if demo is not None:  # agent rows of a mixed batch
-        agent_buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size - demo.batch_size)
+    if demo is not None:  # the agent rows of a mixed batch: batch_size of them, demos appended
+        agent_buffer = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size)
     n_envs, n_collect, n_updates = cfg.num_envs, cfg.collect_steps, cfg.updates_per_iter
     a = cfg.agent
     horizon = env.config.episode_length  # of an evaluation episode, as in `evaluate`
@@ -317,7 +317,7 @@ def make_train(cfg: TrainConfig, env=None,
         key, key_sample, key_demo = jax.random.split(key, 3)
         if demo is None:
             new_state, metrics = agent.update(agent_state, sample(replay, key_sample))
-        else:  # every batch mixes demo and agent transitions in a fixed proportion
+        else:  # every batch: demo_batch demo rows, then batch_size agent rows
             batch = jax.tree.map(lambda d, x: jnp.concatenate([d, x]),
                                  demo.buffer.sample(demos, key_demo),
                                  agent_buffer.sample(replay, key_sample))

@@ -34,25 +34,25 @@ _xla.configure()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from ddpgwb_jax.controllers import TemplateParams, controller_params, template_action  # noqa: E402
+from ddpgwb_jax.controllers import controller_law, controller_params  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
 from ddpgwb_jax.evaluation import evaluate, summarize  # noqa: E402
 
 
-def make_rollout(task: str, max_length: int, episodes: int):
-    """A jitted rollout of the template controller under one perturbation.
+def make_rollout(task: str, max_length: int, episodes: int, law):
+    """A jitted rollout of a controller law under one perturbation.
 
     Returns:
       (key, p, open_only, step_limit, offset, sigma, params) -> EvalMetrics of `episodes`
-      episodes of the template controller with numbers `params`.
+      episodes of the controller `law` with numbers `params`.
     """
     env = make_env(task, EnvConfig(episode_length=max_length))
 
     def rollout(key, p, open_only, step_limit, offset, sigma, params):
         def policy(obs):
-            return template_action(obs, params)
+            return law(obs, params)
 
         def perturbed(obs, k):
             k_mix, k_action = jax.random.split(k)
@@ -70,14 +70,14 @@ def make_rollout(task: str, max_length: int, episodes: int):
     return jax.jit(rollout)  # every perturbation and controller number is traced: one compile
 
 
-def parse_variant(text: str, default: TemplateParams) -> tuple[dict, TemplateParams]:
+def parse_variant(text: str, default):
     """'release_tol=0.01,align_tol=0.02' -> (the overrides, the controller's numbers)."""
     overrides = {}
     for item in filter(None, text.split(",")):
         key, sep, value = item.partition("=")
-        if not sep or key not in TemplateParams._fields:
+        if not sep or key not in type(default)._fields:
             raise ValueError(f"bad controller override {item!r}; expected key=number with key in "
-                             f"{', '.join(TemplateParams._fields)}")
+                             f"{', '.join(type(default)._fields)}")
         try:
             overrides[key] = float(value)
         except ValueError:
@@ -110,7 +110,7 @@ def main() -> int:
     lengths = [int(x) for x in args.lengths.split(",")]
     offsets = [float(x) for x in args.offsets.split(",")] if args.offsets else []
     sigmas = [float(x) for x in args.noise.split(",")] if args.noise else []
-    rollout = make_rollout(args.task, max(lengths), args.episodes)
+    rollout = make_rollout(args.task, max(lengths), args.episodes, controller_law(default))
     rows = []
     print("| perturbation | p, r or sigma | step limit | success | mean steps (successes) "
           "| misbehaviour |")
@@ -123,7 +123,7 @@ def main() -> int:
         """
         offset = jnp.zeros(5).at[axis].set(r)
         overrides, params = variant or ({}, default)
-        params = TemplateParams(*(jnp.float32(x) for x in params))
+        params = type(params)(*(jnp.float32(x) for x in params))
         res = summarize(rollout(jax.random.key(0), p, open_only, length, offset, sigma, params))
         size = ({"r": r} if r else {"sigma": sigma} if sigma or kind == "gaussian noise"
                 else {"p": p})

@@ -50,7 +50,8 @@ def test_residual_starts_as_the_base_controller(key):
 
 
 def test_demos_are_whole_successful_episodes():
-    cfg = dataclasses.replace(CFG, algo="ddpgfd", demo_episodes=5, demo_attempts=40)
+    cfg = dataclasses.replace(CFG, algo="ddpgfd", demo_episodes=5, demo_attempts=40,
+                              demo_batch=8)
     env = ToyEnv()
     demos = make_demos(cfg, env, CONTROLLERS[0])
     trainer = make_train(cfg, env, CONTROLLERS)
@@ -66,7 +67,18 @@ def test_demos_are_whole_successful_episodes():
     # the demonstrations all come from starts x0 >= 0.25, the only ones the controller solves
     starts = np.asarray(d.data.obs)[np.r_[0, ends[:-1] + 1], 0]
     assert np.all(starts >= 0.25)
-    assert demos.batch_size == 8 and int(demos.is_demo.sum()) == 8  # 12.5% of a batch of 64
+    # a batch is demo_batch demo rows followed by the agent's whole batch_size rows (SPEC §4)
+    assert demos.batch_size == 8
+    np.testing.assert_array_equal(demos.is_demo, np.arange(8 + cfg.agent.batch_size) < 8)
+
+
+def test_default_demo_batch_appends_128_rows_to_256():
+    from ddpgwb_jax.config import TrainConfig
+
+    cfg = dataclasses.replace(TrainConfig(), algo="ddpgfd")
+    demos = make_demos(cfg, ToyEnv(), CONTROLLERS[0])
+    assert cfg.agent.batch_size == 256 and demos.batch_size == 128
+    assert demos.is_demo.shape == (384,) and int(demos.is_demo.sum()) == 128
 
 
 def test_demos_in_chunks_are_the_demos_of_one_batch():

@@ -260,3 +260,62 @@ def test_relative_features_are_the_offsets_the_controllers_steer_by():
                 -0.1 / REL_SCALE, 0.05 / REL_SCALE, 0.0, -0.5, 0.7]
     np.testing.assert_allclose(f, expected, rtol=1e-5, atol=1e-6)
     assert relative_features(jnp.zeros((4, 3, OBS_DIM))).shape == (4, 3, 8)
+
+
+def _settle(env, poses, vel0=None, seconds=1.0):
+    """MJX physics from objects placed at `poses` ([2, 3] centres, upright), the arm at home.
+
+    Returns the objects' centres after `seconds`. `vel0` is object 0's start velocity [3].
+    """
+    state = env.reset_to(jnp.zeros((2, 2)), jnp.zeros(2))
+    qpos, qvel = state.data.qpos, state.data.qvel
+    for i in range(2):
+        qpos = qpos.at[int(env.ids.object_qpos[i]):int(env.ids.object_qpos[i]) + 3].set(poses[i])
+    if vel0 is not None:
+        a = int(env.ids.object_dof[0])
+        qvel = qvel.at[a:a + 3].set(jnp.asarray(vel0, jnp.float32))
+    steps = round(seconds / env.config.sim_dt)
+
+    def run(data):
+        data = data.replace(qpos=qpos, qvel=qvel)
+        data, _ = jax.lax.scan(lambda d, _: (mjx.step(env.mjx_model, d), None), data, None,
+                               length=steps)
+        return data.xpos[env.ids.object_body]
+
+    return np.asarray(jax.jit(run)(state.data))
+
+
+def test_a_dropped_cube_stays_in_the_cup():
+    """The blue cup's 1 mm walls and bottom collide through thicker boxes with the same inner
+    faces: a cube dropped from the release height, or thrown at a wall, stays inside."""
+    env = make_env("block_cup")
+    cup = np.array([0.6, 0.0, 0.075])
+    for offset, vel in (((0.0, 0.0), None), ((0.003, -0.003), None),
+                        ((0.0, 0.0), (0.5, 0.0, -1.0)), ((0.0, 0.0), (0.0, -0.6, -0.5))):
+        pos = settled = _settle(env, [[0.6 + offset[0], offset[1], 0.21], cup], vel0=vel)
+        cube, cup_now = pos[0], pos[1]
+        assert abs(cube[2] - 0.026) < 0.004, (offset, vel, settled)  # on the 1 mm bottom
+        assert np.all(np.abs(cube[:2] - cup_now[:2]) < 0.029 - 0.025 + 0.002), settled  # inside
+        assert abs(cup_now[2] - 0.075) < 0.002  # the cup still stands on the table
+
+
+def test_a_lowered_cup_nests_in_the_other():
+    """The green cup let go over the blue one settles on its bottom, 4 mm clear per side."""
+    env = make_env("cup_cup")
+    for offset in ((0.0, 0.0), (0.003, 0.002)):
+        pos = _settle(env, [[0.6 + offset[0], offset[1], 0.235], [0.6, 0.0, 0.075]])
+        green, blue = pos
+        assert abs(green[2] - 0.076) < 0.003, pos  # resting on the blue cup's bottom
+        assert np.all(np.abs(green[:2] - blue[:2]) < 0.005), pos
+        assert abs(blue[2] - 0.075) < 0.002
+
+
+@pytest.mark.parametrize("task, cups", [("block_cup", ["object1"]),
+                                        ("cup_cup", ["object0", "object1"])])
+def test_cups_have_the_reference_mass_and_inertia(task, cups):
+    m = make_env(task).mj_model
+    for name in cups:
+        body = m.body(name)
+        assert body.mass[0] == pytest.approx(0.5)
+        np.testing.assert_allclose(body.inertia, [8e-4] * 3)
+        np.testing.assert_allclose(body.ipos, [0, 0, 0], atol=1e-12)  # centre of mass

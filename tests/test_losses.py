@@ -48,8 +48,9 @@ def test_actor_loss_q_filter_mask_and_lambda(variant):
                         [[0.0, -1.0], [0.0, 1.0]]])  # row 2: base 0 (q 0.5) beats 0.4
     q_base = jnp.array([[0.3, 0.6], [0.1, 0.2], [0.5, 0.45]])
     loss, m = variant(lambda *a: actor_loss(*a, bc_lambda=0.02))(a_actor, q_actor, a_base, q_base)
-    # masked rows 0 and 2: |(0,0)-(0,1)|^2 = 1 and |(1,0)-(0,-1)|^2 = 2 -> 3 / 2 rows
-    bc = 3.0 / 2.0
+    # masked rows 0 and 2, each the mean over its 2 action dimensions:
+    # ((0-0)^2 + (0-1)^2) / 2 = 0.5 and ((1-0)^2 + (0+1)^2) / 2 = 1 -> (0.5 + 1) / 2 rows
+    bc = (0.5 + 1.0) / 2.0
     assert float(m["bc_loss"]) == pytest.approx(bc)
     assert float(m["bc_mask"]) == pytest.approx(2 / 3)
     assert float(loss) == pytest.approx(bc - 0.02 * np.mean([0.2, 0.9, 0.4]))
@@ -62,6 +63,13 @@ def test_actor_loss_with_empty_mask_divides_by_one():
     loss, m = actor_loss(jnp.zeros((2, 1)), jnp.array([0.9, 0.9]), jnp.ones((2, 1, 1)),
                          jnp.array([[0.1], [0.2]]), 1.0)
     assert float(m["bc_loss"]) == 0.0 and float(loss) == pytest.approx(-0.9)
+
+
+def test_bc_term_is_the_mean_over_action_dimensions():
+    # one masked row, 5 action dimensions, each 0.2 off: mean 0.04 (a sum would give 0.2)
+    a_base = jnp.full((1, 1, 5), 0.2)
+    loss, m = actor_loss(jnp.zeros((1, 5)), jnp.array([0.1]), a_base, jnp.array([[0.5]]), 0.0)
+    assert float(m["bc_loss"]) == pytest.approx(0.04) and float(loss) == pytest.approx(0.04)
 
 
 def test_actor_gradient_reaches_the_actor_only_through_bc_and_q():

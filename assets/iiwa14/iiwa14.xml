@@ -29,9 +29,9 @@
       </default>
       <!-- Damping caps the closing speed near 0.2 m/s (12 N / 60), so pads cannot tunnel
            through a 3 mm cup wall within one 10 ms physics step. -->
-      <joint type="slide" damping="60" armature="0.01" limited="true" range="0 0.045"/>
+      <joint type="slide" damping="60" armature="0.01" limited="true" range="0 0.06"/>
       <!-- Weak fingers (force limit 2.5 in the reference task, scaled for this hand). -->
-      <position kp="300" kv="10" ctrllimited="true" ctrlrange="0 0.045" forcelimited="true"
+      <position kp="300" kv="10" ctrllimited="true" ctrlrange="0 0.06" forcelimited="true"
                 forcerange="-12 12"/>
     </default>
   </default>

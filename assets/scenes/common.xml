@@ -20,6 +20,23 @@
       <geom type="box" contype="1" conaffinity="3" condim="3" friction="0.8 0.01 0.001"
             solref="0.01 1" solimp="0.95 0.99 0.001"/>
     </default>
+    <!-- Cup scenes list their contacts as explicit pairs (assets/scenes/cups.md): their geoms
+         collide with nothing by default, and each pair carries the friction and softness that a
+         dynamic contact of its two geoms would have. -->
+    <default class="cup_visual">
+      <geom type="box" contype="0" conaffinity="0" mass="0" group="1"/>
+    </default>
+    <default class="cup_collision">
+      <geom type="box" contype="0" conaffinity="0" mass="0" group="3" rgba="0 0 0 0"/>
+    </default>
+    <default class="object_pair">
+      <pair condim="3" friction="0.8 0.8 0.01 0.001 0.001" solref="0.01 1"
+            solimp="0.95 0.99 0.001"/>
+    </default>
+    <default class="pad_pair">
+      <pair condim="3" friction="1.5 1.5 0.01 0.001 0.001" solref="0.01 1"
+            solimp="0.95 0.99 0.001"/>
+    </default>
   </default>
   <worldbody>
     <light name="top" pos="0.55 0 1.5" dir="0 0 -1" directional="true" diffuse="0.5 0.5 0.5" specular="0 0 0"/>

@@ -53,7 +53,8 @@ def actor_loss(
     """L = L_BC - lambda mean Q(s, mu(s)) over a batch (Eq. 4 / 8).
 
     L_BC pulls mu(s) towards the critic's best action among {mu(s)} and the base actions, only
-    where a base action beats mu(s); it is the masked sum divided by max(sum of the mask, 1).
+    where a base action beats mu(s): per row the mean squared error over the action dimensions,
+    then the masked sum over the batch divided by max(sum of the mask, 1) (the reference's form).
 
     Args:
       a_actor: [B, A] mu(s) (differentiated).
@@ -71,7 +72,7 @@ def actor_loss(
     best_base_q = jnp.max(q_base, axis=-1)
     best_base_a = jnp.take_along_axis(a_base, best_k[:, None, None], axis=1)[:, 0]
     mask = (best_base_q > jax.lax.stop_gradient(q_actor)).astype(a_actor.dtype)
-    sq = jnp.sum((a_actor - jax.lax.stop_gradient(best_base_a)) ** 2, axis=-1)
+    sq = jnp.mean((a_actor - jax.lax.stop_gradient(best_base_a)) ** 2, axis=-1)
     bc = jnp.sum(mask * sq) / jnp.maximum(jnp.sum(mask), 1.0)
     bc = bc if bc_filter else jnp.zeros_like(bc)
     q_term = jnp.mean(q_actor)

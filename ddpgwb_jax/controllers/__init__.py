@@ -1,9 +1,20 @@
-"""Base controllers: one per task from the paper's template, plus Base 0 / Base 1 variants.
+"""Base controllers: per task the reference's controller and its ensemble pair, plus `precise`.
 
 `make_controller(task, variant)` returns a pure `obs [20] -> action [5]` function.
-Variants: `default` (the paper's template numbers), `base0` (fast, less accurate: high gain,
-loose alignment, straight moves), `base1` (accurate, slow: low gain, tight alignment, lifts clear
-before moving across).
+Variants (SPEC §2):
+
+* `default`: the reference implementation's controller of the task (`reference.py`).
+* `base0`: the ensemble's fast, less accurate controller: it grasps off-centre, without the
+  reference's fixed hand offset, and drops object 0 from the carry height once over object 1.
+* `base1`: the ensemble's accurate, slow controller: it aligns in xy before descending, lifts
+  straight up before moving across, and lowers object 0 before letting go.
+* `precise`: the gated template controller this project used before (`core.py`): it hovers until
+  aligned within 1 cm, reopens when alignment is lost and releases only within a few mm. Precise
+  without noise, brittle with it; kept so that earlier results stay reproducible.
+
+SPEC gives Base 0 / Base 1 for cup-cup. On stacking and block-cup they are the same law with the
+task's grasp and carry heights (and Base 1 lifting until 0.1 m below the carry height, as on
+cup-cup).
 """
 
 from typing import Callable
@@ -11,49 +22,67 @@ from typing import Callable
 import jax
 
 from ddpgwb_jax.controllers.core import TemplateParams, template_action, wrap_quarter_turn
+from ddpgwb_jax.controllers.reference import ReferenceParams, reference_action
+from ddpgwb_jax.envs.iiwa import REF_HAND_XY_OFFSET, ref_height
 from ddpgwb_jax.names import CONTROLLER_VARIANTS
 
-__all__ = ["make_controller", "controller_params", "CONTROLLERS", "VARIANTS", "TemplateParams",
-           "template_action", "wrap_quarter_turn"]
+__all__ = ["make_controller", "controller_params", "controller_law", "CONTROLLERS", "VARIANTS",
+           "TemplateParams", "template_action", "ReferenceParams", "reference_action",
+           "wrap_quarter_turn"]
 
-# Per task: grasp point above the object centre, hover, carry height and release height.
-_DEFAULT = {
-    # cube centre to 0.10 while carrying; let go with the green cube just above the purple one
+VARIANTS = CONTROLLER_VARIANTS
+
+# The reference's hand heights above object 0 while reaching (z1) and object 0's carry height
+# (z3), per task (SPEC §2). z1 is a hand height, mapped into ours; z3 is an object height.
+_REF_Z1_Z3 = {"stacking": (0.24, 0.10), "block_cup": (0.24, 0.25), "cup_cup": (0.28, 0.35)}
+# Base 0 / Base 1 on cup-cup: hand 0.3 above object 0 to grasp, carry at 0.35, reopen below a
+# hand height of 0.45 (SPEC §2).
+_ENSEMBLE_Z1, _ENSEMBLE_Z3, _ENSEMBLE_REOPEN = 0.30, 0.35, 0.45
+
+
+def _reference(task: str, variant: str) -> ReferenceParams:
+    z1, z3 = _REF_Z1_Z3[task]
+    default = ReferenceParams(reach_dz=ref_height(z1), carry_z=z3)
+    if variant == "default":
+        return default
+    if task == "cup_cup":
+        z1, z3 = _ENSEMBLE_Z1, _ENSEMBLE_Z3
+    pair = default._replace(
+        reach_dz=ref_height(z1), carry_z=z3,
+        reach_dx=-REF_HAND_XY_OFFSET[0], reach_dy=-REF_HAND_XY_OFFSET[1],
+        reopen_below=ref_height(_ENSEMBLE_REOPEN), lift_below=round(z3 - 0.1, 6))
+    if variant == "base0":
+        return pair._replace(drop_at_gate=1.0)
+    return pair._replace(align_first=1.0, lift_first=1.0)  # base1
+
+
+# The gated template controllers this project used before the reference's law: per task the
+# grasp point above the object centre, hover, carry height and release height.
+_PRECISE = {
     "stacking": TemplateParams(grasp_dz=0.0, hover_dz=0.10, carry_z=0.10, release_dz=0.055),
-    # cube carried at 0.25 (bottom clear of the 15 cm rim), released with its bottom above it
     "block_cup": TemplateParams(grasp_dz=0.0, hover_dz=0.10, carry_z=0.25, release_dz=0.115,
                                 place_tol=0.01, release_tol=0.005),
-    # green cup held at mid height (no pivoting about the pads), carried at 0.33, released just
-    # above the blue cup's rim
     "cup_cup": TemplateParams(grasp_dz=0.0, hover_dz=0.08, carry_z=0.33, release_dz=0.16,
                               rest_z=0.075, place_tol=0.01, release_tol=0.003),
 }
 
-VARIANTS = CONTROLLER_VARIANTS
-
-
-def _variant(params: TemplateParams, variant: str) -> TemplateParams:
-    if variant == "base0":  # fast but less accurate
-        return params._replace(kp_pos=10.0, kp_yaw=4.0, align_tol=2 * params.align_tol,
-                               place_tol=1.5 * params.place_tol,
-                               release_tol=2 * params.release_tol, lift_first=0.0)
-    if variant == "base1":  # accurate but slow
-        return params._replace(align_tol=0.5 * params.align_tol, place_tol=0.5 * params.place_tol,
-                               release_tol=0.5 * params.release_tol, lift_first=1.0)
-    return params
-
-
-CONTROLLERS: dict[str, dict[str, TemplateParams]] = {
-    task: {v: _variant(p, v) for v in VARIANTS} for task, p in _DEFAULT.items()
+CONTROLLERS: dict[str, dict[str, ReferenceParams | TemplateParams]] = {
+    task: {v: (_PRECISE[task] if v == "precise" else _reference(task, v)) for v in VARIANTS}
+    for task in _REF_Z1_Z3
 }
 
 
-def controller_params(task: str, variant: str = "default") -> TemplateParams:
-    """The template numbers of a task's base controller.
+def controller_law(params: ReferenceParams | TemplateParams) -> Callable:
+    """The law `(obs [20], params) -> action [5]` that a controller's numbers belong to."""
+    return template_action if isinstance(params, TemplateParams) else reference_action
+
+
+def controller_params(task: str, variant: str = "default") -> ReferenceParams | TemplateParams:
+    """The numbers of a task's base controller.
 
     Args:
       task: stacking, block_cup or cup_cup.
-      variant: default, base0 or base1.
+      variant: default, base0, base1 or precise.
 
     Raises:
       ValueError: for an unknown task or variant, naming the valid ones.
@@ -73,4 +102,5 @@ def make_controller(task: str, variant: str = "default") -> Callable[[jax.Array]
       ValueError: for an unknown task or variant (see `controller_params`).
     """
     params = controller_params(task, variant)
-    return lambda obs: template_action(obs, params)
+    law = controller_law(params)
+    return lambda obs: law(obs, params)

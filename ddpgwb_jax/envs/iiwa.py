@@ -24,9 +24,32 @@ PAD_SENSORS = ("pad_left", "pad_right")
 OBJECT_JOINTS = ("object0", "object1")
 
 # Finger travel per side (m) and the reference task's opening range (rad): opening o in [0, 0.4]
-# maps linearly onto a slide target of o / 0.4 * FINGER_TRAVEL per finger.
-FINGER_TRAVEL = 0.045
+# maps linearly onto a slide target of o / 0.4 * FINGER_TRAVEL per finger, so the pads stand
+# 0.3 o m apart: the reference controllers' release opening 0.2 leaves 6 cm between them, clear
+# of the 5 cm cube and green cup they let go of (see `controllers.reference`).
+FINGER_TRAVEL = 0.06
 OPENING_MAX = 0.4
+# The reference's frame and ours (SPEC §1, §2): the one place the mapping is written down.
+# The reference observes its hand at the last arm link's origin, about 0.25 m above its
+# fingertips with the hand pointing down and the fingers open; ours observes the grasp point
+# between the pads, whose lower edges (the fingertips) are 0.02 m below it. So the reference's
+# hand at height h has its fingertips where ours are with the grasp point at
+# h - REF_HAND_ABOVE_EE: the reference's z clamp [0.25, 0.65] and start height 0.6 become
+# [0.02, 0.42] and 0.37 here, and its "hand z1 above the object" becomes z1 - 0.23.
+REF_HAND_ABOVE_EE = 0.23
+# The reference's hand, to straddle an object of yaw theta with its fingers, aims at the object
+# plus 0.02 m along theta + pi/2 plus a fixed (0.02, -0.01) m (its hand link is not centred
+# between its fingers). Ours is: its grasp point aims at the object itself. A controller of the
+# reference that leaves out the fixed part (Base 0 / Base 1) puts our grasp point at the object
+# minus that part.
+REF_HAND_XY_OFFSET = (0.02, -0.01)
+
+
+def ref_height(h: float) -> float:
+    """Our grasp-point height (m) for the reference's hand height `h`."""
+    return round(h - REF_HAND_ABOVE_EE, 6)
+
+
 # A comfortable elbow-up posture that the IK null space is pulled towards.
 REST_POSTURE = np.array([0.0, 0.55, 0.0, -1.45, 0.0, 1.15, 0.0])
 
