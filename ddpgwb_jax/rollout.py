@@ -25,7 +25,7 @@ class RolloutConfig:
     """Settings of the demo rollout."""
 
     task: str = "stacking"  # one of the registered tasks
-    policy: str = "default"  # a base controller (default, base0, base1) or "random"
+    policy: str = "default"  # a base controller (default, base0, base1, precise) or "random"
     num_envs: int = 4  # envs stepped in parallel (vmap)
     steps: int = 100  # control steps (0.06 s each)
     seed: int = 0  # PRNG seed for resets and actions

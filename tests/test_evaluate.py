@@ -60,7 +60,7 @@ def test_chunked_episodes_have_the_outcomes_of_one_batch(key):
     "argv, message",
     [
         (["task=pouring"], "valid tasks: stacking, block_cup, cup_cup, all"),
-        (["policy=base2"], "valid policies: default, base0, base1, all"),
+        (["policy=base2"], "valid policies: default, base0, base1, precise, all"),
         (["episodes=lots"], "bad value 'lots' for episodes"),
         (["epsiodes=3"], "unknown key 'epsiodes'; valid keys: task, policy, episodes"),
         (["out=/no/such/dir/x.json"], "output folder does not exist"),

@@ -231,7 +231,7 @@ def test_controller_variants_parse_and_trace_like_the_fixed_controller():
     import base_robustness
     import jax
 
-    from ddpgwb_jax.controllers import CONTROLLERS, TemplateParams, make_controller, template_action
+    from ddpgwb_jax.controllers import CONTROLLERS, make_controller, reference_action
 
     default = CONTROLLERS["block_cup"]["default"]
     overrides, params = base_robustness.parse_variant("align_tol=0.02,kp_pos=10", default)
@@ -243,8 +243,8 @@ def test_controller_variants_parse_and_trace_like_the_fixed_controller():
         base_robustness.parse_variant("kp_pos=fast", default)
     # numbers passed traced give the actions of the controller that has them as constants
     obs = jax.random.uniform(jax.random.key(0), (64, 20), minval=-0.2, maxval=0.6)
-    traced = jax.jit(jax.vmap(template_action, in_axes=(0, None)))(
-        obs, TemplateParams(*(jnp.float32(x) for x in default)))
+    traced = jax.jit(jax.vmap(reference_action, in_axes=(0, None)))(
+        obs, type(default)(*(jnp.float32(x) for x in default)))
     fixed = jax.jit(jax.vmap(make_controller("block_cup")))(obs)
     assert jnp.array_equal(traced, fixed)
 

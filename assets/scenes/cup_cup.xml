@@ -38,10 +38,14 @@
       <geom name="blue_cup_ny" class="cup_collision" size="0.029 0.0015 0.075" pos="0 -0.0305 0"/>
     </body>
   </worldbody>
-  <!-- Every contact that can happen (assets/scenes/cups.md): 2 plane-box and 15 box-box pairs. -->
+  <!-- Every contact that can happen (assets/scenes/cups.md): 6 plane-box and 15 box-box pairs. -->
   <contact>
     <pair class="object_pair" geom1="table" geom2="green_cup_hull"/>
     <pair class="object_pair" geom1="table" geom2="blue_cup_base"/>
+    <pair class="object_pair" geom1="table" geom2="blue_cup_px"/>
+    <pair class="object_pair" geom1="table" geom2="blue_cup_nx"/>
+    <pair class="object_pair" geom1="table" geom2="blue_cup_py"/>
+    <pair class="object_pair" geom1="table" geom2="blue_cup_ny"/>
     <pair class="pad_pair" geom1="pad_left" geom2="green_cup_hull"/>
     <pair class="pad_pair" geom1="pad_right" geom2="green_cup_hull"/>
     <pair class="object_pair" geom1="blue_cup_floor" geom2="green_cup_hull"/>
