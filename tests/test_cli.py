@@ -17,7 +17,7 @@ def test_overrides_are_typed():
     "argv, message",
     [
         (["tsak=stacking"], "unknown key 'tsak'; valid keys: task, policy, num_envs, steps, seed"),
-        (["policy=learned"], "valid policies: default, base0, base1, random"),
+        (["policy=learned"], "valid policies: default, base0, base1, precise, random"),
         (["steps=many"], "bad value 'many' for steps: expected int"),
         (["task=pouring"], "unknown task 'pouring'; valid tasks: stacking, block_cup, cup_cup"),
         (["stacking"], "expected key=value"),
