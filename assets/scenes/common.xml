@@ -33,11 +33,8 @@
       <pair condim="3" friction="0.8 0.8 0.01 0.001 0.001" solref="0.01 1"
             solimp="0.95 0.99 0.001"/>
     </default>
-    <!-- The pads also resist turning about their normal (their declared torsional friction,
-         0.01 m, which condim 3 leaves unused): a 0.5 kg cup held near its rim does not swing
-         about the line between the pads. -->
     <default class="pad_pair">
-      <pair condim="4" friction="1.5 1.5 0.01 0.001 0.001" solref="0.01 1"
+      <pair condim="3" friction="1.5 1.5 0.01 0.001 0.001" solref="0.01 1"
             solimp="0.95 0.99 0.001"/>
     </default>
   </default>
