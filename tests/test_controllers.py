@@ -129,14 +129,14 @@ def test_actions_stay_in_range():
 
 # Each default controller (the reference law) on 16 seeded random starts: object 0 picked up in
 # most, and at least this many solved (measured on a 2-core AMD EPYC, XLA:CPU, over 32 starts:
-# 78%, 38% and 6%; a count over many starts, since a marginal episode can flip with the host
+# 81%, 28% and 19%; a count over many starts, since a marginal episode can flip with the host
 # CPU under fast math). Cup-cup's default solves too few for a count over 16 starts to be a
-# stable floor; there the test asks that it picks the green cup up.
-MIN_SUCCESSES = {"stacking": 8, "block_cup": 2, "cup_cup": 0}
+# stable floor; there the test asks only that it picks the green cup up.
+MIN_SUCCESSES = {"stacking": 8, "block_cup": 2}
 MIN_LIFTED = 12
 
 
-@pytest.mark.parametrize("task", list(MIN_SUCCESSES))
+@pytest.mark.parametrize("task", ["stacking", "block_cup", "cup_cup"])
 def test_default_controller_solves_random_starts(task):
     env = make_env(task)
     policy = make_controller(task)
@@ -152,4 +152,5 @@ def test_default_controller_solves_random_starts(task):
     success, lifted = jax.jit(run)(jax.random.split(jax.random.key(0), 16))
     success, lifted = np.asarray(success).any(axis=0), np.asarray(lifted).any(axis=0)
     assert lifted.sum() >= MIN_LIFTED, f"{task}: object 0 picked up in {lifted.sum()} of 16"
-    assert success.sum() >= MIN_SUCCESSES[task], f"{task}: {success.sum()} of 16 starts solved"
+    if task in MIN_SUCCESSES:
+        assert success.sum() >= MIN_SUCCESSES[task], f"{task}: {success.sum()} of 16 solved"

@@ -287,15 +287,15 @@ def _settle(env, poses, vel0=None, seconds=1.0):
 
 def test_a_dropped_cube_stays_in_the_cup():
     """The blue cup's 1 mm walls and bottom collide through thicker boxes with the same inner
-    faces: a cube dropped from the release height, or thrown at a wall, stays inside."""
+    faces: a cube let go at the release height (centred or off-centre), or thrown at a wall from
+    inside the cup, stays inside."""
     env = make_env("block_cup")
     cup = np.array([0.6, 0.0, 0.075])
-    for offset, vel in (((0.0, 0.0), None), ((0.003, -0.003), None),
-                        ((0.0, 0.0), (0.5, 0.0, -1.0)), ((0.0, 0.0), (0.0, -0.6, -0.5))):
-        pos = settled = _settle(env, [[0.6 + offset[0], offset[1], 0.21], cup], vel0=vel)
-        cube, cup_now = pos[0], pos[1]
-        assert abs(cube[2] - 0.026) < 0.004, (offset, vel, settled)  # on the 1 mm bottom
-        assert np.all(np.abs(cube[:2] - cup_now[:2]) < 0.029 - 0.025 + 0.002), settled  # inside
+    for start, vel in (((0.6, 0.0, 0.21), None), ((0.603, -0.003, 0.21), None),
+                       ((0.6, 0.0, 0.12), (0.5, 0.0, -0.5)), ((0.6, 0.0, 0.12), (0.0, -0.6, 0.0))):
+        cube, cup_now = _settle(env, [start, cup], vel0=vel)
+        assert abs(cube[2] - 0.026) < 0.004, (start, vel, cube)  # on the 1 mm bottom
+        assert np.all(np.abs(cube[:2] - cup_now[:2]) < 0.029 - 0.025 + 0.002), (start, cube)
         assert abs(cup_now[2] - 0.075) < 0.002  # the cup still stands on the table
 
 

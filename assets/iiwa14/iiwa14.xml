@@ -27,12 +27,15 @@
         <geom contype="2" conaffinity="1" friction="1.5 0.01 0.001" condim="3" rgba="0.1 0.1 0.1 1"
               solref="0.01 1" solimp="0.95 0.99 0.001"/>
       </default>
-      <!-- Damping caps the closing speed near 0.2 m/s (12 N / 60), so pads cannot tunnel
-           through a 3 mm cup wall within one 10 ms physics step. -->
+      <!-- Damping caps the closing speed near 0.4 m/s (25 N / 60): 4 mm per 10 ms physics step,
+           against solid objects (the cube, the green cup's collision hull). -->
       <joint type="slide" damping="60" armature="0.01" limited="true" range="0 0.06"/>
-      <!-- Weak fingers (force limit 2.5 in the reference task, scaled for this hand). -->
-      <position kp="300" kv="10" ctrllimited="true" ctrlrange="0 0.06" forcelimited="true"
-                forcerange="-12 12"/>
+      <!-- Fingers: 20 N of squeeze on a 5 cm object (at most 25 N). The reference's fingers are
+           weak (force limit 2.5), but our soft pad contacts creep under a steady torque: with
+           half this grip the reference's 0.5 kg cup, held 4 cm off its centre, turns and slides
+           out of the pads within two seconds. -->
+      <position kp="800" kv="40" ctrllimited="true" ctrlrange="0 0.06" forcelimited="true"
+                forcerange="-25 25"/>
     </default>
   </default>
 
