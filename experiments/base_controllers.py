@@ -34,8 +34,8 @@ _xla.configure()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-
 from common import git_revision  # noqa: E402
+
 from ddpgwb_jax.controllers import controller_law, controller_params  # noqa: E402
 from ddpgwb_jax.controllers.core import FORCE, OBJ0_POS, OBJ1_POS  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
@@ -109,7 +109,7 @@ def classify(out: Outcome) -> dict:
     misplaced = rest & (o.dist < NEAR_TARGET)
     dropped = rest & ~(o.dist < NEAR_TARGET)
     n = len(ok)
-    reasons = dict(zip(REASONS, (failed, never, time_out, misplaced, dropped)))
+    reasons = dict(zip(REASONS, (failed, never, time_out, misplaced, dropped), strict=True))
     return {"episodes": n, "success_rate": float(ok.mean()),
             "misbehaviour_rate": float(o.failed.mean()),
             "mean_steps": float(o.steps[ok].mean()) if ok.any() else None,
@@ -171,9 +171,8 @@ def main(argv: list[str] | None = None) -> int:
                           + " | ".join(f"{100 * res['failures'][r]:.1f}%" for r in REASONS)
                           + " |", flush=True)
     doc = {"card": card(), "date": datetime.date.today().isoformat(),
-           "command": "python experiments/base_controllers.py " + shlex.join(sys.argv[1:]
-                                                                              if argv is None
-                                                                              else argv),
+           "command": "python experiments/base_controllers.py "
+                      + shlex.join(sys.argv[1:] if argv is None else argv),
            "git_revision": git_revision(), "episodes": args.episodes, "rows": rows}
     out_path.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out_path}")

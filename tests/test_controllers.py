@@ -6,8 +6,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ddpgwb_jax.controllers import (CONTROLLERS, make_controller, reference_action,
-                                    template_action, wrap_quarter_turn)
+from ddpgwb_jax.controllers import (
+    CONTROLLERS,
+    make_controller,
+    reference_action,
+    template_action,
+    wrap_quarter_turn,
+)
 from ddpgwb_jax.envs import EnvConfig, make_env
 from ddpgwb_jax.envs.iiwa import ref_height
 

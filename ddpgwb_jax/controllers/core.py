@@ -1,4 +1,4 @@
-"""The gated template controller (`precise`): the paper's template (Alg. 2) with hover and tolerances.
+"""The gated template controller (`precise`): the paper's template (Alg. 2), hover and tolerances.
 
 DDPGwB queries the base controller at arbitrary replayed states (paper §III), so a controller
 keeps no phase memory: the phase is read off the observation (finger force, opening, poses).

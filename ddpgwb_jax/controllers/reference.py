@@ -21,8 +21,17 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ddpgwb_jax.controllers.core import (EE_POS, EE_YAW, FORCE, OBJ0_POS, OBJ0_YAW, OBJ1_POS,
-                                         OBJ1_YAW, OPENING, wrap_quarter_turn)
+from ddpgwb_jax.controllers.core import (
+    EE_POS,
+    EE_YAW,
+    FORCE,
+    OBJ0_POS,
+    OBJ0_YAW,
+    OBJ1_POS,
+    OBJ1_YAW,
+    OPENING,
+    wrap_quarter_turn,
+)
 
 
 class ReferenceParams(NamedTuple):
