@@ -99,14 +99,17 @@ EXPERIMENTS: dict[str, Callable] = {"table1": table1, "learning_curves": table1,
 
 
 def git_revision() -> str:
+    """The tree's git revision; `$DDPGWB_GIT_REVISION` first, for a copy of the tree shipped to
+    another machine whose git metadata (or none) is not the tree's."""
+    if os.environ.get("DDPGWB_GIT_REVISION"):
+        return os.environ["DDPGWB_GIT_REVISION"]
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
                              text=True, check=True).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
                                cwd=ROOT, capture_output=True, text=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
-        # a copy of the tree without its .git (e.g. shipped to another machine) can be told
-        return os.environ.get("DDPGWB_GIT_REVISION", "unknown")
+        return "unknown"
     return rev + ("-dirty" if dirty else "")
 
 
