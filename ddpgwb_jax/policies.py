@@ -23,6 +23,8 @@ class TrainedPolicy(NamedTuple):
     cfg: TrainConfig  # the run's config
     act: Callable  # obs -> action, or (obs, frames) -> action
     image: bool  # the policy takes frames too
+    params: object  # this seed's actor parameters
+    apply: Callable  # (params, obs[, frames]) -> action: `act` with the parameters an argument
 
 
 def load_policy(run_dir: str | Path, seed_index: int = 0) -> TrainedPolicy:
@@ -49,4 +51,5 @@ def load_policy(run_dir: str | Path, seed_index: int = 0) -> TrainedPolicy:
     template = jax.eval_shape(lambda k: jax.vmap(agent.init)(k).actor_params, seed_keys(cfg))
     params, _ = checkpoint.restore(run_dir / POLICY_FILE, template)
     params = jax.tree.map(lambda x: x[seed_index], params)
-    return TrainedPolicy(cfg=cfg, act=lambda *obs: agent.act(params, *obs), image=image)
+    return TrainedPolicy(cfg=cfg, act=lambda *obs: agent.act(params, *obs), image=image,
+                         params=params, apply=agent.act)

@@ -15,6 +15,8 @@ state:
 * dropped: let go farther than 3 cm from object 1.
 
 Writes results/base_controllers.json (card, date, command, git revision) and prints a table.
+`--policy RUN_DIR` profiles a finished training run's actors instead (one row per seed, on the
+run's task, noise-free unless `--noise` says otherwise): where a learned policy still fails.
 """
 
 import argparse
@@ -61,7 +63,10 @@ class Outcome(NamedTuple):
 
 
 def make_profile(task: str, horizon: int, episodes: int, law):
-    """Jitted `(key, params, sigma, step_limit) -> Outcome [episodes]` for one controller law."""
+    """Jitted `(key, params, sigma, step_limit) -> Outcome [episodes]` for one law.
+
+    The law is `(obs, params) -> action`: a controller's, or a trained actor's.
+    """
     env = make_env(task, EnvConfig(episode_length=horizon))
     rest = env.spec.object_z[0]
     chunk = chunk_size(episodes, None)
@@ -116,6 +121,45 @@ def classify(out: Outcome) -> dict:
             "failures": {k: round(float(v.mean()), 4) for k, v in reasons.items()}}
 
 
+def _provenance(args_list: list[str]) -> dict:
+    return {"card": card(), "date": datetime.date.today().isoformat(),
+            "command": "python experiments/base_controllers.py " + shlex.join(args_list),
+            "git_revision": git_revision()}
+
+
+def profile_run(args, parser) -> int:
+    """Rows of a finished run's actors, one per seed (`--policy`)."""
+    from ddpgwb_jax.policies import load_policy
+
+    try:
+        sigmas = [float(x) for x in args.noise.split(",")]
+        first = load_policy(args.policy, 0)
+    except (ValueError, FileNotFoundError) as e:
+        parser.error(str(e))
+    cfg = first.cfg
+    if first.image:
+        parser.error("--policy takes a state-policy run")
+    rows = []
+    # the actor's parameters are traced: every seed shares one compile
+    fn = make_profile(cfg.task, cfg.episode_length, args.episodes, first.apply)
+    for k in range(cfg.seeds):
+        params = load_policy(args.policy, k).params
+        for sigma in sigmas:
+            res = classify(fn(jax.random.key(args.seed), params, jnp.float32(sigma),
+                              cfg.episode_length))
+            rows.append({"task": cfg.task, "policy": f"seed {cfg.seed + k}", "sigma": sigma, **res})
+            print(f"{cfg.task} seed {cfg.seed + k} sigma {sigma:g}: "
+                  f"{100 * res['success_rate']:.1f}% success; failures "
+                  + ", ".join(f"{r} {100 * v:.1f}%" for r, v in res["failures"].items()),
+                  flush=True)
+    out = Path(args.out)
+    doc = {**_provenance(sys.argv[1:]), "run": args.policy, "episodes": args.episodes,
+           "rows": rows}
+    out.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=1000)
@@ -126,10 +170,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ensemble-length", type=int, default=140,
                    help="extra rows of base0/base1 on cup_cup at this limit (0: none)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--policy", default="", metavar="RUN_DIR",
+                   help="profile this finished run's actors (every seed) instead of controllers")
     p.add_argument("--out", default=str(ROOT / "results" / "base_controllers.json"))
     args = p.parse_args(argv)
     tasks = args.tasks.split(",")
     controllers = args.controllers.split(",")
+    if args.policy:
+        return profile_run(args, p)
     try:
         sigmas = [float(x) for x in args.noise.split(",")]
         for t in tasks:
@@ -170,10 +218,8 @@ def main(argv: list[str] | None = None) -> int:
                           f"{100 * res['misbehaviour_rate']:.1f}% | {steps} | "
                           + " | ".join(f"{100 * res['failures'][r]:.1f}%" for r in REASONS)
                           + " |", flush=True)
-    doc = {"card": card(), "date": datetime.date.today().isoformat(),
-           "command": "python experiments/base_controllers.py "
-                      + shlex.join(sys.argv[1:] if argv is None else argv),
-           "git_revision": git_revision(), "episodes": args.episodes, "rows": rows}
+    doc = {**_provenance(sys.argv[1:] if argv is None else argv), "episodes": args.episodes,
+           "rows": rows}
     out_path.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out_path}")
     return 0

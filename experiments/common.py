@@ -99,8 +99,10 @@ EXPERIMENTS: dict[str, Callable] = {"table1": table1, "learning_curves": table1,
 
 
 def git_revision() -> str:
-    """The tree's git revision; `$DDPGWB_GIT_REVISION` first, for a copy of the tree shipped to
-    another machine whose git metadata (or none) is not the tree's."""
+    """The tree's git revision, `$DDPGWB_GIT_REVISION` first.
+
+    A copy of the tree shipped to another machine may carry no git metadata, or another commit's.
+    """
     if os.environ.get("DDPGWB_GIT_REVISION"):
         return os.environ["DDPGWB_GIT_REVISION"]
     try:
