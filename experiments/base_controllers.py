@@ -141,7 +141,8 @@ def profile_run(args, parser) -> int:
         parser.error("--policy takes a state-policy run")
     rows = []
     # the actor's parameters are traced: every seed shares one compile
-    fn = make_profile(cfg.task, cfg.episode_length, args.episodes, first.apply)
+    fn = make_profile(cfg.task, cfg.episode_length, args.episodes,
+                      lambda obs, params: first.apply(params, obs))
     for k in range(cfg.seeds):
         params = load_policy(args.policy, k).params
         for sigma in sigmas:
