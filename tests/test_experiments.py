@@ -279,3 +279,28 @@ def test_residual_probe_reads_the_correction_from_a_checkpoint(tmp_path, actor_d
     assert stats["states"] == 50 and stats["evals_done"] == 1 and list(stats["axes"]) == ["0"]
     # the residual starts at zero: with its actor held still it adds nothing to the controller
     assert (stats["axes"]["0"]["mean_abs"] > 0) == moved
+
+
+def test_profile_names_one_reason_per_failed_episode():
+    import base_controllers as bc
+    import numpy as np
+
+    t, f = True, False
+    # success, tipped, never lifted, held at the end, let go near, let go far
+    out = bc.Outcome(success=np.array([t, f, f, f, f, f]), failed=np.array([f, t, f, f, f, f]),
+                     lifted=np.array([t, t, f, t, t, t]), held=np.array([f, f, f, t, f, f]),
+                     dist=np.array([0.0, 0.1, 0.1, 0.1, 0.02, 0.2]),
+                     steps=np.array([40, 10, 100, 100, 100, 100]))
+    res = bc.classify(out)
+    assert res["success_rate"] == pytest.approx(1 / 6) and res["mean_steps"] == 40.0
+    assert res["misbehaviour_rate"] == pytest.approx(1 / 6)
+    assert res["failures"] == {r: round(1 / 6, 4) for r in bc.REASONS}
+
+
+def test_profile_refuses_an_unknown_controller_before_any_work(tmp_path):
+    import base_controllers as bc
+
+    out = tmp_path / "profile.json"
+    with pytest.raises(SystemExit) as exit_info:
+        bc.main(["--controllers", "base7", "--out", str(out)])
+    assert exit_info.value.code == 2 and not out.exists()
