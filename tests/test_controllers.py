@@ -43,29 +43,30 @@ def test_quarter_turn_wrap():
 
 
 def test_reference_heights_map_through_the_hand_geometry():
-    # the reference's hand is 0.23 m above our grasp point at equal fingertip height
-    assert ref_height(0.25) == pytest.approx(0.02) and ref_height(0.65) == pytest.approx(0.42)
+    # the reference's hand is 0.245 m above our grasp point at equal fingertip height
+    assert ref_height(0.25) == pytest.approx(0.005) and ref_height(0.65) == pytest.approx(0.405)
     cfg = EnvConfig()
-    assert cfg.workspace_low[2] == pytest.approx(0.02)
-    assert cfg.workspace_high[2] == pytest.approx(0.42) and cfg.start_pos[2] == pytest.approx(0.37)
+    assert cfg.workspace_low[2] == pytest.approx(0.02)  # raised: the fingertips on the table
+    assert cfg.workspace_high[2] == pytest.approx(0.405)
+    assert cfg.start_pos[2] == pytest.approx(0.355)
     # z1 (hand above object 0) is mapped, z3 (object centre) is not
-    assert CONTROLLERS["stacking"]["default"].reach_dz == pytest.approx(0.24 - 0.23)
-    assert CONTROLLERS["cup_cup"]["default"].reach_dz == pytest.approx(0.28 - 0.23)
+    assert CONTROLLERS["stacking"]["default"].reach_dz == pytest.approx(0.24 - 0.245)
+    assert CONTROLLERS["cup_cup"]["default"].reach_dz == pytest.approx(0.28 - 0.245)
     assert CONTROLLERS["block_cup"]["default"].carry_z == pytest.approx(0.25)
-    assert CONTROLLERS["cup_cup"]["base0"].reach_dz == pytest.approx(0.30 - 0.23)
-    assert CONTROLLERS["cup_cup"]["base0"].reopen_below == pytest.approx(0.45 - 0.23)
+    assert CONTROLLERS["cup_cup"]["base0"].reach_dz == pytest.approx(0.30 - 0.245)
+    assert CONTROLLERS["cup_cup"]["base0"].reopen_below == pytest.approx(0.45 - 0.245)
 
 
 def test_reference_reach_descends_at_once_and_closes_below_the_grasp_height():
     p = CONTROLLERS["stacking"]["default"]
     o0 = [0.5, 0.1, 0.025]
     far = ref(_obs([0.55, 0.0, 0.37], 0.4, 0.0, o0, O1), p)
-    # xy and z together, no hover: z toward o_z + 0.01, gripper untouched
-    np.testing.assert_allclose(far[:3], T(5 * np.array([-0.05, 0.1, 0.035 - 0.37])), rtol=1e-5)
+    # xy and z together, no hover: z toward o_z - 0.005, gripper untouched
+    np.testing.assert_allclose(far[:3], T(5 * np.array([-0.05, 0.1, 0.02 - 0.37])), rtol=1e-5)
     assert far[4] == 0.0
     turned = ref(_obs([0.55, 0.0, 0.37], 0.4, 0.0, o0, O1, obj0_yaw=0.3), p)
     assert turned[3] == pytest.approx(np.tanh(2 * 0.3), rel=1e-5)  # Kp 2 for yaw
-    low = ref(_obs([0.51, 0.1, 0.036], 0.4, 0.0, o0, O1), p)  # within close_tol of 0.035
+    low = ref(_obs([0.51, 0.1, 0.021], 0.4, 0.0, o0, O1), p)  # within close_tol of 0.02
     assert low[4] == pytest.approx(np.tanh(2 * (0.0 - 0.4)), rel=1e-5)  # close
     assert low[0] == pytest.approx(np.tanh(5 * -0.01), rel=1e-5)  # still centring
 

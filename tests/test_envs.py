@@ -170,7 +170,7 @@ def test_close_and_lift_holds_the_object(task):
         n = int(np.ceil(np.max(np.abs(d)) / 0.024))
         over[i, :n, :2] = d / (0.024 * max(n, 1))
     state, _ = rollout(state, over)
-    down = int(np.ceil((0.37 - grasp_z) / 0.024)) + 2
+    down = int(np.ceil((0.355 - grasp_z) / 0.024)) + 2
     plan = actions((down, [0, 0, -1, 0, 1]), (8, [0, 0, 0, 0, -1]), (40, [0, 0, 1, 0, -1]))
     state, _ = rollout(state, np.tile(plan, (BATCH, 1, 1)))
     lifted_z = np.asarray(state.obs[:, 10])

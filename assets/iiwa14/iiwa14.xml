@@ -23,7 +23,8 @@
     <default class="gripper">
       <geom type="box" contype="0" conaffinity="0" rgba="0.25 0.25 0.28 1" group="1"/>
       <default class="finger_pad">
-        <!-- Pads are the only robot geoms with collision: group bit 2 touches objects and table. -->
+        <!-- Pads are the only robot geoms with collision (group bit 2): they touch the objects, not the
+             table; the workspace floor keeps the fingertips above it (envs/iiwa.py). -->
         <geom contype="2" conaffinity="1" friction="1.5 0.01 0.001" condim="3" rgba="0.1 0.1 0.1 1"
               solref="0.01 1" solimp="0.95 0.99 0.001"/>
       </default>

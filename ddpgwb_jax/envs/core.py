@@ -60,8 +60,10 @@ class EnvConfig:
     grip_step: float = 0.1  # gripper opening target change per substep for |a| = 1
     max_joint_speed: float = 1.0  # rad/s, arm joint target rate limit
     # Workspace clamp of the grasp point (between the fingertips): the reference task's clamp of
-    # its hand, z in [0.25, 0.65], and its start height 0.6, mapped by `iiwa.ref_height`.
-    workspace_low: tuple[float, float, float] = (0.35, -0.2, iiwa.ref_height(0.25))
+    # its hand, z in [0.25, 0.65], and its start height 0.6, mapped by `iiwa.ref_height` (the
+    # floor no lower than the fingertips on the table, `iiwa.GRASP_FLOOR`).
+    workspace_low: tuple[float, float, float] = (
+        0.35, -0.2, max(iiwa.ref_height(0.25), iiwa.GRASP_FLOOR))
     workspace_high: tuple[float, float, float] = (0.75, 0.2, iiwa.ref_height(0.65))
     start_pos: tuple[float, float, float] = (0.55, 0.0, iiwa.ref_height(0.6))
     max_yaw: float = 1.6  # hand yaw target clamp (rad); the gripper is symmetric under pi

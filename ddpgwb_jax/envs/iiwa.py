@@ -30,13 +30,17 @@ OBJECT_JOINTS = ("object0", "object1")
 FINGER_TRAVEL = 0.06
 OPENING_MAX = 0.4
 # The reference's frame and ours (SPEC §1, §2): the one place the mapping is written down.
-# The reference observes its hand at the last arm link's origin, about 0.25 m above its
-# fingertips with the hand pointing down and the fingers open; ours observes the grasp point
-# between the pads, whose lower edges (the fingertips) are 0.02 m below it. So the reference's
-# hand at height h has its fingertips where ours are with the grasp point at
-# h - REF_HAND_ABOVE_EE: the reference's z clamp [0.25, 0.65] and start height 0.6 become
-# [0.02, 0.42] and 0.37 here, and its "hand z1 above the object" becomes z1 - 0.23.
-REF_HAND_ABOVE_EE = 0.23
+# The reference observes its hand at the last arm link's origin, 0.25-0.28 m above its
+# fingertips with the hand pointing down (SPEC §1); we take the middle, 0.265 m. Ours observes
+# the grasp point between the pads, whose lower edges (the fingertips) are 0.02 m below it. So
+# the reference's hand at height h has its fingertips where ours are with the grasp point at
+# h - REF_HAND_ABOVE_EE: its "hand z1 above the object" becomes z1 - 0.245 (a cube is taken
+# with the pads centred on it, the fingertips at the table, as the reference's fingers reach
+# it), and its z clamp [0.25, 0.65] and start height 0.6 become [0.005, 0.405] and 0.355.
+# The clamp's floor is raised to GRASP_FLOOR: the reference's fingers are stopped by the table
+# there; ours do not collide with it (only the pads collide, and only with the objects).
+REF_HAND_ABOVE_EE = 0.245
+GRASP_FLOOR = 0.02  # lowest grasp-point target: the fingertips on the table top
 # The reference's hand, to straddle an object of yaw theta with its fingers, aims at the object
 # plus 0.02 m along theta + pi/2 plus a fixed (0.02, -0.01) m (its hand link is not centred
 # between its fingers). Ours is: its grasp point aims at the object itself. A controller of the
