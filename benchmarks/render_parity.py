@@ -25,9 +25,9 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from mujoco import mjx  # noqa: E402
 
 from ddpgwb_jax import names, render  # noqa: E402
+from ddpgwb_jax._mjx import mjx  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 

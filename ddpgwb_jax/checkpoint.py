@@ -3,16 +3,72 @@
 The state is flattened to its leaves (PRNG keys as their raw key data) and serialised with
 flax's msgpack serialiser; restoring unflattens into the structure of a template state of the
 same config (e.g. `jax.eval_shape` of `init`), checking every shape and dtype, so a checkpoint
-from another config is refused instead of being misread.
+from another config is refused instead of being misread. The file ends with a 20-byte trailer
+(magic, payload length, CRC-32 of the payload), so that `verify` names a truncated or damaged
+file as such before any work; files written before the trailer existed are read as before.
 """
 
 import os
+import struct
+import zlib
 from pathlib import Path
 
 import jax
 import msgpack
 import numpy as np
 from flax import serialization
+
+_MAGIC = b"DDPGWBCK"
+_TRAILER = struct.Struct("<8sQI")  # magic, payload bytes, CRC-32
+
+
+def _crc(data) -> int:
+    crc, view = 0, memoryview(data)
+    for i in range(0, len(view), 1 << 26):
+        crc = zlib.crc32(view[i:i + (1 << 26)], crc)
+    return crc
+
+
+def _payload(path: Path) -> bytes:
+    """The file's msgpack payload, checked against its trailer (if it has one)."""
+    data = path.read_bytes()
+    if data[-_TRAILER.size:][:8] != _MAGIC:
+        return data  # an older file, without the trailer
+    magic, size, crc = _TRAILER.unpack(data[-_TRAILER.size:])
+    body = memoryview(data)[:-_TRAILER.size]
+    if size != len(body) or crc != _crc(body):
+        raise ValueError(f"checkpoint {path} is damaged: its checksum does not match")
+    return bytes(body)
+
+
+def verify(path: str | Path) -> dict:
+    """Checks a checkpoint's length and checksum; returns its meta. Reads the whole file.
+
+    Raises:
+      FileNotFoundError: when there is no checkpoint.
+      ValueError: `checkpoint <path> is damaged: ...` when it is truncated or corrupt.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        if size >= _TRAILER.size:
+            f.seek(size - _TRAILER.size)
+            magic, length, _ = _TRAILER.unpack(f.read(_TRAILER.size))
+            if magic == _MAGIC and length != size - _TRAILER.size:
+                raise ValueError(f"checkpoint {path} is damaged: {size} bytes, expected "
+                                 f"{length + _TRAILER.size}")
+            if magic != _MAGIC:  # an older file or one cut short: it must parse
+                try:
+                    serialization.msgpack_restore(path.read_bytes())
+                except Exception as err:  # noqa: BLE001 - msgpack raises several kinds
+                    raise ValueError(f"checkpoint {path} is damaged: {err}") from None
+    _payload(path)
+    try:
+        return read_meta(path)
+    except Exception as err:  # noqa: BLE001
+        raise ValueError(f"checkpoint {path} is damaged: {err}") from None
 
 
 def _is_key(x) -> bool:
@@ -33,7 +89,10 @@ def save(path: str | Path, tree, meta: dict) -> None:
     payload = {"meta": meta, "leaves": {str(i): np.asarray(x) for i, x in enumerate(leaves)}}
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(serialization.msgpack_serialize(payload))
+    body = serialization.msgpack_serialize(payload)
+    with open(tmp, "wb") as f:
+        f.write(body)
+        f.write(_TRAILER.pack(_MAGIC, len(body), _crc(body)))
     os.replace(tmp, path)  # a crash mid-write leaves the previous checkpoint intact
 
 
@@ -70,7 +129,7 @@ def restore(path: str | Path, template) -> tuple[object, dict]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    payload = serialization.msgpack_restore(path.read_bytes())
+    payload = serialization.msgpack_restore(_payload(path))
     template_leaves, treedef = jax.tree.flatten(template)
     saved = payload["leaves"]
     if len(saved) != len(template_leaves):

@@ -5,7 +5,10 @@ or without brackets (`agent.controllers=[base0,base1]`).
 """
 
 import dataclasses
-from typing import Any, TypeVar
+import inspect
+import re
+import sys
+from typing import Any, Callable, TypeVar
 
 T = TypeVar("T")
 
@@ -22,6 +25,18 @@ def _coerce(kind: type, raw: str, key: str) -> Any:
         if not items:
             raise ValueError(f"bad value {raw!r} for {key}: expected a list such as [a,b]")
         return tuple(items)
+    if kind is int:  # whole numbers also as 2e5 or 200_000
+        try:
+            return int(raw)
+        except ValueError:
+            try:
+                value = float(raw)
+            except ValueError:
+                value = None
+            if value is not None and value.is_integer():
+                return int(value)
+            raise ValueError(f"bad value {raw!r} for {key}: expected a whole number "
+                             "such as 200000 or 2e5") from None
     try:
         return kind(raw)
     except ValueError:
@@ -75,3 +90,62 @@ def apply_overrides(cfg: T, argv: list[str]) -> T:
 def parse_overrides(cls: type[T], argv: list[str]) -> T:
     """Builds `cls()` with `key=value` overrides (see `apply_overrides`)."""
     return apply_overrides(cls(), argv)
+
+
+USER_ERRORS = (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError,
+               PermissionError)
+HELP_WORDS = ("--help", "-h", "help")
+
+
+def guarded(main: Callable[[list[str]], int], prog: str) -> Callable[..., int]:
+    """Wraps a CLI's `main(argv) -> status`: a user mistake becomes one line and status 2.
+
+    `main` raises ValueError, FileNotFoundError, NotADirectoryError or PermissionError for bad
+    input (before writing anything); this prints `<prog>: error: <message>` to stderr.
+    """
+
+    def wrapper(argv: list[str] | None = None) -> int:
+        try:
+            return main(sys.argv[1:] if argv is None else argv)
+        except USER_ERRORS as err:
+            print(f"{prog}: error: {err}", file=sys.stderr)
+            return 2
+
+    return wrapper
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """One-line descriptions of a config dataclass's fields, read from their source comments.
+
+    A field's description is its trailing `# ...` comment, or the comment lines just above it.
+    """
+    try:
+        lines = inspect.getsource(cls).splitlines()
+    except (OSError, TypeError):
+        return {}
+    docs, above = {}, []
+    for ln in lines:
+        text = ln.strip()
+        if text.startswith("#"):
+            above.append(text.lstrip("# ").strip())
+            continue
+        m = re.match(r"(\w+): [^=]+=.*?(?:#\s*(.*))?$", text)
+        if m:
+            docs[m.group(1)] = m.group(2) or " ".join(above)
+        above = []
+    return docs
+
+
+def settings_help(cfg, prefix: str = "") -> list[str]:
+    """`key=default  description` lines for every settable key of a (nested) config."""
+    docs = field_docs(type(cfg))
+    out = []
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            out += settings_help(value, f"{prefix}{f.name}.")
+            continue
+        shown = ",".join(value) if isinstance(value, tuple) else str(value).lower() \
+            if isinstance(value, bool) else str(value)
+        out.append(f"  {prefix + f.name + '=' + shown:<34} {docs.get(f.name, '')}")
+    return out

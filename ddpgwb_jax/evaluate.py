@@ -23,7 +23,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from ddpgwb_jax.cli import parse_overrides  # noqa: E402
+from ddpgwb_jax.cli import HELP_WORDS, guarded, parse_overrides  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS as VARIANTS  # noqa: E402
 from ddpgwb_jax.names import POLICY_FILE  # noqa: E402
 from ddpgwb_jax.names import TASK_NAMES as TASKS  # noqa: E402
@@ -169,18 +169,31 @@ def write_video(cfg: EvaluateConfig) -> None:
     print(f"wrote {cfg.video} ({cfg.video_episodes} episodes, {int(length.sum())} steps)")
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point."""
-    argv = sys.argv[1:] if argv is None else argv
-    try:
-        cfg = parse_args(argv)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+def check_run(cfg: EvaluateConfig) -> None:
+    """Checks a trained policy's run directory and `policy_seed` before any work."""
+    run_dir = Path(cfg.policy)
+    for name in ("config.json", POLICY_FILE):
+        if not (run_dir / name).is_file():
+            raise FileNotFoundError(f"{run_dir} holds no {name}: not a finished training run")
+    seeds = json.loads((run_dir / "config.json").read_text()).get("seeds", 1)
+    if not 0 <= cfg.policy_seed < seeds:
+        raise ValueError(f"policy_seed={cfg.policy_seed} is outside the run's {seeds} seed(s): "
+                         f"valid 0..{seeds - 1}")
+
+
+def _main(argv: list[str]) -> int:
+    if any(a in HELP_WORDS for a in argv):
+        print((__doc__ or "").strip())
+        return 0
+    cfg = parse_args(argv)
     from ddpgwb_jax.distributed import card
 
     tasks = list(TASKS) if cfg.task == "all" else [cfg.task]
     trained = cfg.policy not in (*VARIANTS, "all")  # a run directory
+    if trained:
+        check_run(cfg)
+    if cfg.out:
+        _writable_file(Path(cfg.out))
     variants = list(VARIANTS) if cfg.policy == "all" else [cfg.policy]
     print(f"{cfg.episodes} episodes each on {card()}")
     print("| task | policy | step limit | success | mean steps (successes) | misbehaviour "
@@ -205,6 +218,16 @@ def main(argv: list[str] | None = None) -> int:
     if cfg.video:
         write_video(cfg)
     return 0
+
+
+def _writable_file(path: Path) -> None:
+    if path.is_dir():
+        raise IsADirectoryError(f"out={path} is a directory, not a file")
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"parent folder of out does not exist: {path.parent}")
+
+
+main = guarded(_main, "evaluate")
 
 
 if __name__ == "__main__":

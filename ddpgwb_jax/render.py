@@ -16,7 +16,8 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+
+from ddpgwb_jax._mjx import mjx
 
 PLANE, SPHERE, CAPSULE, CYLINDER, BOX = (
     int(mujoco.mjtGeom.mjGEOM_PLANE),

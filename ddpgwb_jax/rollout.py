@@ -16,7 +16,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from ddpgwb_jax.cli import parse_overrides  # noqa: E402
+from ddpgwb_jax.cli import HELP_WORDS, guarded, parse_overrides  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES  # noqa: E402
 
 
@@ -86,13 +86,11 @@ def run(cfg: RolloutConfig) -> dict:
                 compile_s=t1 - t0, run_s=t2 - t1)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point."""
-    try:
-        cfg = parse_args(sys.argv[1:] if argv is None else argv)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+def _main(argv: list[str]) -> int:
+    if any(a in HELP_WORDS for a in argv):
+        print((__doc__ or "").strip())
+        return 0
+    cfg = parse_args(argv)
     r = run(cfg)
     import jax
 
@@ -109,6 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"success {r['success'].mean():.0%} of {cfg.num_envs} episodes "
           "(the last state is where each env stood after all steps; episodes are not reset)")
     return 0
+
+
+main = guarded(_main, "rollout")
 
 
 if __name__ == "__main__":

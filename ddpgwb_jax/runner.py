@@ -8,11 +8,13 @@ only copies the period's small record back, writes metrics rows, shows progress 
 import datetime
 import json
 import os
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -119,6 +121,11 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     t0 = time.perf_counter()
     init_fn, eval_key_fn, abstract, lower = programs(trainer, shard, keys)
     check_fits(abstract, shard.mesh.devices.size)  # before compiling or writing anything
+    if resume:  # a damaged checkpoint is named before the compile, not after it
+        checkpoint.verify(run_dir / CHECKPOINT)
+    say = _notice(cfg.progress and main)
+    say(f"compiling {cfg.task} {cfg.algo} x{cfg.seeds} seeds on {distributed.card()} "
+        "(minutes on a CPU the first time; cached after) ...")
     # The two big programs compile side by side (XLA compiles outside the GIL).
     score_lowered = lower["score"]()
     with ThreadPoolExecutor(1) as pool:
@@ -131,11 +138,16 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
         state = distributed.to_devices(state, shard)
         evals_done, elapsed = meta["evals"], meta["wall_s"]
         timings = meta["timings"]
+        # the first session's command is the run's; each resume is listed after it
+        resumes = [*meta.get("resumes", []), command]
+        command = meta.get("command", command)
         if main:
             _truncate_metrics(metrics_path, evals_done)
     else:
+        resumes = []
         if main:
             run_dir.mkdir(parents=True, exist_ok=True)
+            metrics_path.unlink(missing_ok=True)  # of a start that died before its checkpoint
             _write_json(run_dir / "config.json", to_dict(cfg))
             custom = [name for name, part in (("env", env), ("controllers", controllers))
                       if part is not None]
@@ -148,6 +160,7 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
         evals_done, elapsed = 0, 0.0
     jax.block_until_ready(state)
     timings["compile_s"] += time.perf_counter() - t0
+    say(f"compiled in {time.perf_counter() - t0:.0f} s")
     start_wall = t0  # wall-clock counts from this process start, plus earlier sessions
 
     stop = min(cfg.num_evals, cfg.stop_after) if cfg.stop_after else cfg.num_evals
@@ -162,6 +175,7 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
         oldest_fn = jax.jit(jax.vmap(trainer.first_pending), out_shardings=shard)
 
     def write_rows(rec: PeriodRecord, evals: int) -> None:
+        rec = jax.block_until_ready(rec)  # the period's wall-clock ends with its results
         rows = _rows(cfg, rec, evals, elapsed + time.perf_counter() - start_wall)
         if main:
             with metrics_path.open("a") as f:
@@ -209,7 +223,8 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
             wall = elapsed + time.perf_counter() - start_wall
             if saving:
                 checkpoint.save(run_dir / CHECKPOINT, state,
-                                {"evals": evals_done, "wall_s": wall, "timings": timings})
+                                {"evals": evals_done, "wall_s": wall, "timings": timings,
+                                 "command": command, "resumes": resumes})
             since_ckpt = 0
             t_period = time.perf_counter()
             save_s = t_period - t_loop
@@ -220,11 +235,22 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
 
     t_test = time.perf_counter()
     test_keys = jax.jit(jax.vmap(trainer.test_keys), out_shardings=shard)(state)
-    sums = sum(score_c(state.best_actor_params, test_keys[:, j]) for j in range(test_keys.shape[1]))
+    chunks = test_keys.shape[1]
+    say(f"final test of the best parameters: {cfg.test_episodes} episodes per seed")
+    sums = None
+    for j in range(chunks):
+        part = score_c(state.best_actor_params, test_keys[:, j])
+        sums = part if sums is None else jax.tree.map(jnp.add, sums, part)
+        if cfg.progress and main:
+            jax.block_until_ready(sums)
+            print(f"\r  test {(j + 1) * cfg.eval_episodes}/{cfg.test_episodes} episodes",
+                  end="\n" if j + 1 == chunks else "", file=sys.stderr, flush=True)
     test = distributed.to_host(jax.vmap(trainer.test_record)(state, sums)._asdict())
     timings["test_s"] += time.perf_counter() - t_test
     wall = elapsed + time.perf_counter() - start_wall
     summary = _summary(cfg, test, timings, wall, command, shard.mesh.devices.size, evals_done)
+    if resumes:
+        summary["resumes"] = resumes
     # the best actor of every seed, for `python -m ddpgwb_jax.evaluate policy=<run dir>`
     checkpoint.save(run_dir / POLICY_FILE, state.best_actor_params, {"seeds": cfg.seeds})
     if main:
@@ -271,6 +297,16 @@ def _out_of_time(cfg: TrainConfig, session_s: float, period_s: float, save_s: fl
 
         late = bool(multihost_utils.broadcast_one_to_all(np.array(late)))
     return late
+
+
+def _notice(on: bool):
+    """A printer of one-line progress notices to stderr (or a no-op)."""
+
+    def say(text: str) -> None:
+        if on:
+            print(text, file=sys.stderr, flush=True)
+
+    return say
 
 
 def _progress(cfg: TrainConfig, evals_done: int):

@@ -18,10 +18,43 @@ _xla.configure()
 import datetime  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from ddpgwb_jax.cli import HELP_WORDS, guarded  # noqa: E402
 from ddpgwb_jax.config import TrainConfig, for_session, from_dict, resolve  # noqa: E402
 from ddpgwb_jax.names import CUSTOM_PARTS_FILE  # noqa: E402
+
+# Files a run directory holds before its first checkpoint: a new start may replace them.
+_REPLACEABLE = {"config.json", "metrics.jsonl", CUSTOM_PARTS_FILE}
+# XLA:CPU stalls, idle, on MJX batches of about 100 envs and more (README, "On CPU").
+CPU_MAX_ENVS = 80
+
+
+class Finished(Exception):
+    """`resume=` of a run that already has its summary: nothing to do."""
+
+
+def _writable_dir(run_dir: Path) -> None:
+    """Refuses a run directory that is a file or cannot be created or written."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise NotADirectoryError(f"run_dir {run_dir} is a file, not a directory")
+    probe = run_dir if run_dir.exists() else run_dir.parent
+    while not probe.exists():  # the default runs/ (and its parents) are created
+        probe = probe.parent
+    if not probe.is_dir():
+        raise NotADirectoryError(f"run_dir {run_dir}: {probe} is a file, not a directory")
+    try:  # a real write: permission bits say nothing for root or on special file systems
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as err:
+        raise PermissionError(f"run_dir {run_dir}: cannot write in {probe} "
+                              f"({err.strerror or err})") from None
+
+
+def _started_only(run_dir: Path) -> bool:
+    """A run directory whose run died before its first checkpoint (or an empty one)."""
+    return {p.name for p in run_dir.iterdir()} <= _REPLACEABLE
 
 
 def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, Path, bool]:
@@ -31,8 +64,12 @@ def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, 
       (config, run directory, resuming).
 
     Raises:
-      ValueError / FileNotFoundError: one line saying what is wrong and what is valid.
+      ValueError / FileNotFoundError / NotADirectoryError / PermissionError: one line saying
+        what is wrong and what is valid.
+      Finished: `resume=` of a finished run.
     """
+    from ddpgwb_jax import checkpoint
+
     resume = [a.partition("=")[2] for a in argv if a.startswith("resume=")]
     if resume:
         run_dir = Path(resume[-1])
@@ -40,45 +77,86 @@ def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, 
         for_session(TrainConfig(), rest)  # a bad argument fails before the files are read
         if not (run_dir / "config.json").is_file():
             raise FileNotFoundError(f"not a run directory (no config.json): {run_dir}")
+        summary = run_dir / "summary.json"
+        if summary.is_file() and "stopped_early" not in json.loads(summary.read_text()):
+            raise Finished(f"{run_dir} has finished (test success "
+                           f"{json.loads(summary.read_text())['test_success_mean']:.2%}); "
+                           f"nothing to resume: its results are in {summary}")
         if not (run_dir / "checkpoint.msgpack").is_file():
-            raise FileNotFoundError(f"no checkpoint to resume from in {run_dir}")
+            raise FileNotFoundError(
+                f"no checkpoint to resume from in {run_dir}: it stopped before its first one; "
+                "start it again with its original command (its files will be replaced)")
         if (run_dir / CUSTOM_PARTS_FILE).is_file():
             raise ValueError(f"{run_dir} was trained with an env or base controllers passed to "
                              "runner.run, which the CLI cannot rebuild; resume it from Python with "
                              "the same ones (runner.run(cfg, run_dir, resume=True, ...))")
         cfg = for_session(from_dict(json.loads((run_dir / "config.json").read_text())), rest)
+        _writable_dir(run_dir)
+        checkpoint.verify(run_dir / "checkpoint.msgpack")
         return cfg, run_dir, True
     cfg = resolve(argv)
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = Path(cfg.run_dir or f"runs/{cfg.task}-{cfg.algo}-{stamp}")
-    if check_empty and run_dir.exists() and any(run_dir.iterdir()):
-        raise ValueError(f"run directory {run_dir} is not empty; pass resume={run_dir} to continue "
-                         "it or another run_dir=")
     if cfg.run_dir and not run_dir.parent.exists():  # the default runs/ is created
         raise FileNotFoundError(f"parent folder of run_dir does not exist: {run_dir.parent}")
+    _writable_dir(run_dir)
+    if check_empty and run_dir.exists() and not _started_only(run_dir):
+        raise ValueError(f"run directory {run_dir} is not empty; pass resume={run_dir} to continue "
+                         "it or another run_dir=")
     return cfg, run_dir, False
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point."""
-    argv = sys.argv[1:] if argv is None else argv
-    try:
-        from ddpgwb_jax import distributed  # a multi-process launch joins its peers first
+def check_host(cfg: TrainConfig) -> None:
+    """Checks what needs the backend (devices, the CPU's batch limit), before compiling."""
+    import jax
 
-        main_process = not distributed.maybe_initialize() or distributed.is_main()
+    if cfg.devices != "all" and int(cfg.devices) > jax.local_device_count():
+        raise ValueError(f"devices={cfg.devices}, but this host has {jax.local_device_count()} "
+                         f"{jax.default_backend()} device(s)")
+    envs = cfg.num_envs * cfg.seeds
+    if jax.default_backend() == "cpu" and envs > CPU_MAX_ENVS:
+        raise ValueError(f"num_envs x seeds = {envs} envs in one MJX batch stall XLA:CPU (at most "
+                         f"{CPU_MAX_ENVS} on the CPU); use preset=fast (30 envs per seed) or "
+                         "preset=quick, or fewer seeds")
+
+
+def usage() -> str:
+    """The --help text: settings with defaults and descriptions, presets, examples."""
+    from ddpgwb_jax.cli import settings_help
+    from ddpgwb_jax.config import _PRESETS
+
+    presets = [f"  preset={name:<6} " + (", ".join(f"{k}={v}" for k, v in values.items())
+                                         or "the defaults below")
+               for name, values in _PRESETS.items()]
+    return "\n".join([
+        "usage: python -m ddpgwb_jax.train [key=value ...]", "",
+        (__doc__ or "").strip().splitlines()[0], "",
+        "examples:",
+        "  python -m ddpgwb_jax.train preset=quick                 # a few minutes on a CPU",
+        "  python -m ddpgwb_jax.train task=cup_cup seeds=5 preset=wide   # a GPU",
+        "  python -m ddpgwb_jax.train resume=runs/stacking-ddpgwb-20261213-230000", "",
+        "presets (applied first, then the other settings):", *presets, "",
+        "settings (key=default  description):", *settings_help(TrainConfig())])
+
+
+def _main(argv: list[str]) -> int:
+    if any(a in HELP_WORDS for a in argv):
+        print(usage())
+        return 0
+    from ddpgwb_jax import distributed  # a multi-process launch joins its peers first
+
+    main_process = not distributed.maybe_initialize() or distributed.is_main()
+    try:
         cfg, run_dir, resuming = parse_args(argv, check_empty=main_process)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    except Finished as done:
+        print(done)
+        return 0
+    check_host(cfg)
     from ddpgwb_jax import checkpoint
     from ddpgwb_jax.runner import CHECKPOINT, run
 
     command = "python -m ddpgwb_jax.train " + " ".join(argv)
-    try:
-        summary = run(cfg, run_dir, resume=resuming, command=command)
-    except (ValueError, FileNotFoundError) as err:  # e.g. a checkpoint of another config
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    summary = run(cfg, run_dir, resume=resuming, command=command)
     if summary is None:
         done = checkpoint.read_meta(run_dir / CHECKPOINT)["evals"]
         print(f"stopped after {done} of {cfg.num_evals} evaluations; continue with "
@@ -91,6 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps({k: summary[k] for k in ("test_success_mean", "wall_s")}))
     print(f"wrote {run_dir / 'summary.json'}")
     return 0
+
+
+main = guarded(_main, "train")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ def test_overrides_are_typed():
     [
         (["tsak=stacking"], "unknown key 'tsak'; valid keys: task, policy, num_envs, steps, seed"),
         (["policy=learned"], "valid policies: default, base0, base1, precise, random"),
-        (["steps=many"], "bad value 'many' for steps: expected int"),
+        (["steps=many"], "bad value 'many' for steps: expected a whole number"),
         (["task=pouring"], "unknown task 'pouring'; valid tasks: stacking, block_cup, cup_cup"),
         (["stacking"], "expected key=value"),
         (["num_envs=0"], "must be positive"),
@@ -35,6 +35,7 @@ def test_cli_error_is_one_line_and_nonzero():
         capture_output=True, text=True, timeout=120,
     )
     assert proc.returncode == 2
-    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("error:")]
-    assert lines == ["error: unknown task 'pouring'; valid tasks: stacking, block_cup, cup_cup"]
+    lines = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
+    assert lines == ["rollout: error: unknown task 'pouring'; valid tasks: stacking, block_cup, "
+                     "cup_cup"]
     assert proc.stdout == ""

@@ -82,9 +82,10 @@ def test_resumed_run_equals_the_uninterrupted_run(tmp_path):
     cfg = dataclasses.replace(CFG, seeds=2, checkpoint_every=1)
     full = run(cfg, tmp_path / "full", env=ToyEnv(), controllers=CONTROLLERS)
     stopped = run(dataclasses.replace(cfg, stop_after=2), tmp_path / "part", env=ToyEnv(),
-                  controllers=CONTROLLERS)
+                  controllers=CONTROLLERS, command="first")
     assert stopped is None and not (tmp_path / "part" / "summary.json").exists()
-    resumed = run(cfg, tmp_path / "part", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
+    resumed = run(cfg, tmp_path / "part", resume=True, env=ToyEnv(), controllers=CONTROLLERS,
+                  command="second")
     for a, b in zip(full["seeds"], resumed["seeds"], strict=True):
         assert {k: v for k, v in a.items() if k != "wall_s"} == \
                {k: v for k, v in b.items() if k != "wall_s"}
@@ -96,6 +97,9 @@ def test_resumed_run_equals_the_uninterrupted_run(tmp_path):
 
     assert curve("full") == curve("part")
     assert len(curve("full")) == cfg.num_evals * cfg.seeds
+    # the run keeps the command that started it and lists the session that resumed it
+    summary = json.loads((tmp_path / "part" / "summary.json").read_text())
+    assert summary["command"] == "first" and summary["resumes"] == ["second"]
 
 
 def test_a_time_limit_stops_checkpointed_and_each_session_has_its_own(tmp_path):

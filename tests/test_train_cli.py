@@ -6,8 +6,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from ddpgwb_jax import checkpoint
 from ddpgwb_jax.config import AgentConfig, TrainConfig, from_dict, resolve, to_dict
 from ddpgwb_jax.train import parse_args
 
@@ -43,7 +45,8 @@ def test_derived_sizes_follow_the_paper_schedule():
     [
         (["tsak=stacking"], "unknown key 'tsak'; valid keys: task, algo, preset"),
         (["agent.lr=1"], "unknown key 'agent.lr'; valid keys: .*agent.actor_lr"),
-        (["seeds=five"], "bad value 'five' for seeds: expected int"),
+        (["seeds=five"], "bad value 'five' for seeds: expected a whole number"),
+        (["total_steps=2.5"], "bad value '2.5' for total_steps: expected a whole number"),
         (["agent.mixed_q=maybe"], "bad value 'maybe' for agent.mixed_q: expected true or false"),
         (["task=pouring"], "unknown task 'pouring'; valid tasks: stacking, block_cup, cup_cup"),
         (["preset=huge"], "unknown preset 'huge'; valid presets: fast, wide, paper, quick"),
@@ -73,7 +76,7 @@ def test_run_directories_are_checked(tmp_path):
     with pytest.raises(ValueError, match="continues a run with its saved config"):
         (tmp_path / "r").mkdir()
         (tmp_path / "r" / "config.json").write_text(json.dumps(to_dict(TrainConfig())))
-        (tmp_path / "r" / "checkpoint.msgpack").write_text("")
+        checkpoint.save(tmp_path / "r" / "checkpoint.msgpack", {"x": np.zeros(3)}, {"evals": 1})
         parse_args([f"resume={tmp_path / 'r'}", "seeds=3"])
     cfg, run_dir, resuming = parse_args([f"resume={tmp_path / 'r'}", "progress=false"])
     assert resuming and run_dir == tmp_path / "r" and cfg.progress is False
@@ -109,5 +112,6 @@ def test_cli_error_is_one_line_nonzero_and_writes_nothing(tmp_path):
     )
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.strip().splitlines() == [
-        "error: agent.tau must lie in (0, 1]; agent.gamma and agent.epsilon_start in [0, 1]"]
+        "train: error: agent.tau must lie in (0, 1]; agent.gamma and agent.epsilon_start in "
+        "[0, 1]"]
     assert not run_dir.exists()

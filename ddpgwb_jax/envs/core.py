@@ -15,8 +15,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
 
+from ddpgwb_jax._mjx import mjx
 from ddpgwb_jax.envs import iiwa
 
 OBS_DIM = 20

@@ -11,7 +11,8 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+
+from ddpgwb_jax._mjx import mjx
 
 ASSETS_DIR = Path(__file__).resolve().parents[2] / "assets"
 SCENES_DIR = ASSETS_DIR / "scenes"
