@@ -1,0 +1,145 @@
+"""Physics stress test: many envs, random and noisy base-controller actions, with resets.
+
+  python benchmarks/stress.py --envs 4096 --steps 250     # ~1e6 env steps per task and mode
+  python benchmarks/stress.py --envs 16 --steps 200       # a small CPU run
+
+For every task and each action source (uniform random in [-1, 1]; the default base controller
+with N(0, 0.1) noise, as DDPGwB explores), `--envs` envs run `--steps` steps, each env reset
+when its episode ends. Reported per task and mode: env steps, NaN/Inf in the physics state or
+the observation, steps the env flagged unstable, objects through the table (centre below the
+table top) or farther than 2 m from the robot base, the lowest object centre, and the worst
+penetration of any contact. Writes results/stress.json (card, date, command, git revision).
+"""
+
+import argparse
+import datetime
+import json
+import shlex
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "experiments"))
+from ddpgwb_jax import _xla  # noqa: E402
+
+_xla.configure()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+from common import git_revision  # noqa: E402
+
+from ddpgwb_jax.controllers import make_controller  # noqa: E402
+from ddpgwb_jax.distributed import card  # noqa: E402
+from ddpgwb_jax.envs import make_env  # noqa: E402
+from ddpgwb_jax.names import TASK_NAMES  # noqa: E402
+
+MODES = ("random", "base_noise")
+FAR = 2.0  # m from the robot base
+
+
+def make_stress(task: str, num_envs: int, steps: int, mode: str):
+    """Jitted `key -> dict of counts` for one task and action source."""
+    env = make_env(task)
+    base = make_controller(task, "default")
+
+    def act(obs, key):
+        if mode == "random":
+            return jax.random.uniform(key, (5,), minval=-1.0, maxval=1.0)
+        a = base(obs) + 0.1 * jax.random.normal(key, (5,))
+        return jnp.clip(a, -1.0, 1.0)
+
+    def one_env(key):
+        k_reset, k_run = jax.random.split(key)
+
+        def body(carry, key):
+            state, stats = carry
+            k_act, k_reset = jax.random.split(key)
+            nxt = env.step(state, act(state.obs, k_act))
+            d = nxt.data
+            bad = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
+                    & jnp.all(jnp.isfinite(nxt.obs)))
+            obj = d.xpos[env.ids.object_body]
+            z = obj[:, 2]
+            dist = d._impl.contact.dist
+            depth = jnp.max(jnp.where(jnp.isfinite(dist), -dist, 0.0), initial=0.0)
+            stats = {
+                "nonfinite": stats["nonfinite"] + bad,
+                "unstable": stats["unstable"] + nxt.unstable,
+                "through_table": stats["through_table"] + jnp.any(z < 0.0),
+                "beyond_2m": stats["beyond_2m"] + jnp.any(jnp.linalg.norm(obj, axis=-1) > FAR),
+                "lowest_object_z": jnp.minimum(stats["lowest_object_z"], jnp.min(z)),
+                "worst_penetration": jnp.maximum(stats["worst_penetration"], depth),
+                "episodes": stats["episodes"] + (nxt.terminated | nxt.truncated),
+            }
+            done = nxt.terminated | nxt.truncated
+            fresh = env.reset(k_reset)
+            state = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, nxt)
+            return (state, stats), None
+
+        zero = jnp.int32(0)
+        stats = {"nonfinite": zero, "unstable": zero, "through_table": zero, "beyond_2m": zero,
+                 "lowest_object_z": jnp.float32(1.0), "worst_penetration": jnp.float32(0.0),
+                 "episodes": zero}
+        (_, stats), _ = jax.lax.scan(body, (env.reset(k_reset), stats),
+                                     jax.random.split(k_run, steps))
+        return stats
+
+    def run(key):
+        s = jax.vmap(one_env)(jax.random.split(key, num_envs))
+        out = {k: jnp.sum(v) for k, v in s.items()
+               if k not in ("lowest_object_z", "worst_penetration")}
+        out["lowest_object_z"] = jnp.min(s["lowest_object_z"])
+        out["worst_penetration"] = jnp.max(s["worst_penetration"])
+        return out
+
+    return jax.jit(run)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--envs", type=int, default=4096)
+    p.add_argument("--steps", type=int, default=250)
+    p.add_argument("--repeats", type=int, default=1, help="runs of --envs x --steps per cell")
+    p.add_argument("--tasks", default=",".join(TASK_NAMES))
+    p.add_argument("--out", default=str(ROOT / "results" / "stress.json"))
+    args = p.parse_args()
+    tasks = args.tasks.split(",")
+    bad = [t for t in tasks if t not in TASK_NAMES]
+    if bad:
+        p.error(f"unknown task {bad[0]!r}; valid tasks: {', '.join(TASK_NAMES)}")
+    if jax.default_backend() == "cpu" and args.envs > 64:
+        p.error("on the CPU keep --envs at most 64 (XLA:CPU stalls on larger MJX batches)")
+    rows = []
+    print("| task | actions | env steps | episodes | NaN/Inf | unstable | through table "
+          "| beyond 2 m | lowest object z (m) | worst penetration (mm) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for task in tasks:
+        for mode in MODES:
+            fn = make_stress(task, args.envs, args.steps, mode)
+            total = None
+            for r in range(args.repeats):
+                out = {k: v.item() for k, v in fn(jax.random.key(r)).items()}
+                if total is None:
+                    total = out
+                    continue
+                for k, v in out.items():
+                    total[k] = (min(total[k], v) if k == "lowest_object_z" else
+                                max(total[k], v) if k == "worst_penetration" else total[k] + v)
+            row = {"task": task, "actions": mode,
+                   "env_steps": args.envs * args.steps * args.repeats, **total}
+            rows.append(row)
+            print(f"| {task} | {mode} | {row['env_steps']:,} | {row['episodes']:,} | "
+                  f"{row['nonfinite']} | {row['unstable']} | {row['through_table']} | "
+                  f"{row['beyond_2m']} | {row['lowest_object_z']:.4f} | "
+                  f"{1000 * row['worst_penetration']:.1f} |", flush=True)
+    doc = {"card": card(), "date": datetime.date.today().isoformat(),
+           "command": "python benchmarks/stress.py " + shlex.join(sys.argv[1:]),
+           "git_revision": git_revision(), "rows": rows}
+    Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
