@@ -167,8 +167,35 @@ def _main(argv: list[str]) -> int:
         print(f"stopped after {early['evaluations']} of {early['of']} evaluations without "
               "checkpoints (checkpoint_every=0); tested the best parameters so far")
     print(json.dumps({k: summary[k] for k in ("test_success_mean", "wall_s")}))
+    print(closing_line(cfg, summary))
     print(f"wrote {run_dir / 'summary.json'}")
     return 0
+
+
+def closing_line(cfg: TrainConfig, summary: dict) -> str:
+    """The run's test success beside the base controller's and the paper-budget DDPGwB cell's.
+
+    Both come from the repository's Table 1 result files (`results/table1/<task>/`), when the
+    checkout has them.
+    """
+    cells = Path(__file__).resolve().parents[1] / "results" / "table1" / cfg.task
+
+    def tested(method: str) -> str | None:
+        files = sorted((cells / method).glob("seed*.json"))
+        if not files:
+            return None
+        values = [json.loads(f.read_text())["test"]["test_success"] for f in files]
+        return f"{sum(values) / len(values):.1%} ({len(values)} seed{'s' * (len(values) > 1)})"
+
+    steps = summary["env_steps_per_seed"]
+    base, full = tested("base"), tested("ddpgwb")
+    line = f"{cfg.algo} on {cfg.task}: {summary['test_success_mean']:.1%} test success after " \
+           f"{steps:,} env steps per seed"
+    line += f"; its base controller tests at {base}" if base else \
+        "; the base controller's cell is not measured yet (results/table1/)"
+    line += f"; DDPGwB at the paper's budget (200,000 steps) tests at {full}" if full else \
+        "; DDPGwB at the paper's budget is not measured yet"
+    return line
 
 
 main = guarded(_main, "train")

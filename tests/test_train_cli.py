@@ -115,3 +115,12 @@ def test_cli_error_is_one_line_nonzero_and_writes_nothing(tmp_path):
         "train: error: agent.tau must lie in (0, 1]; agent.gamma and agent.epsilon_start in "
         "[0, 1]"]
     assert not run_dir.exists()
+
+
+def test_the_closing_line_compares_with_the_base_controller():
+    from ddpgwb_jax.train import closing_line
+
+    line = closing_line(resolve(["task=stacking"]),
+                        {"test_success_mean": 0.4567, "env_steps_per_seed": 6144})
+    assert line.startswith("ddpgwb on stacking: 45.7% test success after 6,144 env steps")
+    assert "base controller" in line and "paper's budget" in line
