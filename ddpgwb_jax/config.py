@@ -134,9 +134,10 @@ _PRESETS = {
     "wide": {"num_envs": 200, "collect_steps": 1},
     # SPEC §3: one env; after every 100 steps (one episode's worth) as many gradient steps.
     "paper": {"num_envs": 1, "collect_steps": 100},
-    # A few minutes on a 2-core CPU: a short run that shows the whole pipeline.
-    "quick": {"total_steps": 4096, "num_envs": 16, "collect_steps": 4, "update_ratio": 0.25,
-              "eval_every": 1024, "eval_episodes": 16, "test_episodes": 64, "checkpoint_every": 2},
+    # About 5 minutes on a 2-core CPU, compiling included: long enough for the actor to start
+    # succeeding on stacking (51.6% test success, 64 episodes, 2026-12-20).
+    "quick": {"total_steps": 9600, "num_envs": 16, "collect_steps": 4, "eval_every": 1600,
+              "eval_episodes": 16, "test_episodes": 64, "checkpoint_every": 2},
 }
 
 

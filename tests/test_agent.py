@@ -130,6 +130,7 @@ def test_update_metrics_match_the_losses_computed_pass_by_pass(key, base_bootstr
     np.testing.assert_allclose(m["bc_mask"], ref["bc_mask"], rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_obs_norm_feeds_both_networks_the_scaled_observation(key):
     centre, spread = jnp.array([1.0, -2.0, 0.5]), jnp.array([2.0, 0.5, 4.0])
     scaled = make_agent(AgentConfig(hidden=16, obs_norm=True), OBS, ACT, BASES,

@@ -7,6 +7,9 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import pytest
+
+pytestmark = pytest.mark.slow  # MJX physics, rendering or compiles: minutes on a CPU
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -142,6 +142,7 @@ MIN_SUCCESSES = {"stacking": 8, "block_cup": 2}
 MIN_LIFTED = 12
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", ["stacking", "block_cup", "cup_cup"])
 def test_default_controller_solves_random_starts(task):
     env = make_env(task)

@@ -10,6 +10,8 @@ from mujoco import mjx
 from ddpgwb_jax.envs import OBS_DIM, TASKS, EnvConfig, make_env, tasks
 from tests.rollouts import BATCH, HORIZON, actions, env_and_fns, place_object0
 
+pytestmark = pytest.mark.slow  # MJX physics, rendering or compiles: minutes on a CPU
+
 TASK_NAMES = list(TASKS)
 
 

@@ -71,6 +71,7 @@ def test_cli_errors(argv, message):
         parse_args(argv)
 
 
+@pytest.mark.slow
 def test_trained_policy_round_trip(tmp_path, key):
     import json
 
@@ -104,6 +105,7 @@ def test_trained_policy_round_trip(tmp_path, key):
     assert result["episodes"] == 2 and 0.0 <= result["success_rate"] <= 1.0
 
 
+@pytest.mark.slow
 def test_episode_video(tmp_path, key):
     import imageio.v3 as iio
 

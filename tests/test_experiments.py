@@ -40,6 +40,7 @@ def test_cells_cover_the_paper():
     assert common._groups([0, 1, 2], 1) == [(0, 1), (1, 1), (2, 1)]
 
 
+@pytest.mark.slow
 def test_runner_work_dir_keeps_the_run_outside_the_results(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
     work = tmp_path / "scratch"
@@ -118,7 +119,8 @@ def test_runner_seeds_option_leaves_the_other_seeds_to_other_calls(tmp_path, mon
 
 def test_a_run_stopped_without_checkpoints_is_no_result(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
-    monkeypatch.setattr(common, "MIN_RUN_S", 0.0)
+    # every run starts however little time is left, and gets the 1 ms floor as its limit
+    monkeypatch.setattr(common, "MIN_RUN_S", -1e9)
     cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=2)
     kw = dict(progress=False, env=ToyEnv(), controllers=CONTROLLERS)
     no_ckpt = (*TINY, "checkpoint_every=0")
@@ -135,6 +137,7 @@ def test_a_run_stopped_without_checkpoints_is_no_result(tmp_path, monkeypatch, c
     assert cell.missing() == []
 
 
+@pytest.mark.slow
 def test_runner_skips_done_seeds_and_resumes(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(common, "RESULTS", tmp_path / "results")
     cell = common.Cell("table1", "stacking", "ddpgwb", ("algo=ddpgwb",), seeds=3)

@@ -12,6 +12,8 @@ from ddpgwb_jax.frame_buffer import last_capacity_for, make_frame_buffer
 from ddpgwb_jax.training import make_train
 from ddpgwb_jax.types import Transition
 
+pytestmark = pytest.mark.slow  # MJX physics, rendering or compiles: minutes on a CPU
+
 FRAME = (2, 2, 2, 3)
 
 

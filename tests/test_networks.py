@@ -2,6 +2,7 @@
 
 import jax
 import jax.numpy as jnp
+import pytest
 
 from ddpgwb_jax.agent.networks import Actor, Critic
 
@@ -20,6 +21,7 @@ def test_shapes_and_ranges():
         [(256,), (25, 256), (256,), (256, 256), (1,), (256, 1)])
 
 
+@pytest.mark.slow
 def test_bfloat16_hidden_layers_share_the_float32_parameters_and_stay_close():
     obs = jax.random.normal(jax.random.key(2), (64, 20))
     act = jnp.tanh(jax.random.normal(jax.random.key(3), (64, 5)))

@@ -16,6 +16,8 @@ from mujoco import mjx
 from ddpgwb_jax import render
 from ddpgwb_jax.envs import make_env
 
+pytestmark = pytest.mark.slow  # MJX physics, rendering or compiles: minutes on a CPU
+
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 48
 

@@ -78,6 +78,7 @@ def test_a_seed_in_a_vmapped_batch_equals_the_seed_run_alone():
     assert int(rec_b.train_episodes[1]) == int(rec_a.train_episodes[0])
 
 
+@pytest.mark.slow
 def test_resumed_run_equals_the_uninterrupted_run(tmp_path):
     cfg = dataclasses.replace(CFG, seeds=2, checkpoint_every=1)
     full = run(cfg, tmp_path / "full", env=ToyEnv(), controllers=CONTROLLERS)
@@ -102,6 +103,7 @@ def test_resumed_run_equals_the_uninterrupted_run(tmp_path):
     assert summary["command"] == "first" and summary["resumes"] == ["second"]
 
 
+@pytest.mark.slow
 def test_a_time_limit_stops_checkpointed_and_each_session_has_its_own(tmp_path):
     from ddpgwb_jax import checkpoint
 
@@ -162,6 +164,7 @@ def test_restore_refuses_a_checkpoint_of_another_config(tmp_path):
     assert checkpoint.verify(path) == payload_meta
 
 
+@pytest.mark.slow
 # Periods of 50 collect steps (one evaluation under way at a time), or of 5: each evaluation
 # (10 steps) then rides along with the next two periods, two at once; checkpoints every 2
 # periods, or every 5 so that both slots fill before the first.
