@@ -110,12 +110,15 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
       evaluations or before `cfg.stop_after_s` seconds. With `cfg.checkpoint_every` 0 a run
       that stops early is tested and summarised instead (the summary's `stopped_early`).
     """
+    main = distributed.is_main()  # only process 0 writes files
+    say = _notice(cfg.progress and main)
+    say(f"building and compiling {cfg.task} {cfg.algo} x{cfg.seeds} seeds on "
+        f"{distributed.card()} (minutes on a CPU the first time; cached after) ...")
     trainer = make_train(cfg, env, controllers)
     shard = seed_sharding(cfg)  # every array below has the seed axis first
     overlap = trainer.overlap  # a period's evaluation runs during the next period
     record_fn = jax.jit(jax.vmap(trainer.record), donate_argnums=0, out_shardings=shard)
     keys = distributed.to_devices(seed_keys(cfg), shard)
-    main = distributed.is_main()  # only process 0 writes files
     timings = {"compile_s": 0.0, "train_s": 0.0, "test_s": 0.0}
 
     t0 = time.perf_counter()
@@ -123,9 +126,6 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     check_fits(abstract, shard.mesh.devices.size)  # before compiling or writing anything
     if resume:  # a damaged checkpoint is named before the compile, not after it
         checkpoint.verify(run_dir / CHECKPOINT)
-    say = _notice(cfg.progress and main)
-    say(f"compiling {cfg.task} {cfg.algo} x{cfg.seeds} seeds on {distributed.card()} "
-        "(minutes on a CPU the first time; cached after) ...")
     # The two big programs compile side by side (XLA compiles outside the GIL).
     score_lowered = lower["score"]()
     with ThreadPoolExecutor(1) as pool:
