@@ -29,20 +29,25 @@ def _crc(data) -> int:
     return crc
 
 
-def _payload(path: Path) -> bytes:
-    """The file's msgpack payload, checked against its trailer (if it has one)."""
-    data = path.read_bytes()
-    if data[-_TRAILER.size:][:8] != _MAGIC:
-        return data  # an older file, without the trailer
-    magic, size, crc = _TRAILER.unpack(data[-_TRAILER.size:])
-    body = memoryview(data)[:-_TRAILER.size]
+def _payload(path: Path) -> tuple[bytes, bool]:
+    """(the file's msgpack payload, whether a trailer checked it).
+
+    A file without the trailer (written before it existed, or cut short) is returned whole and
+    unchecked; msgpack then refuses it if it is incomplete.
+    """
+    data = memoryview(path.read_bytes())
+    magic, size, crc = _TRAILER.unpack(data[-_TRAILER.size:]) if len(data) >= _TRAILER.size \
+        else (b"", 0, 0)
+    if magic != _MAGIC:
+        return bytes(data), False
+    body = data[:-_TRAILER.size]
     if size != len(body) or crc != _crc(body):
-        raise ValueError(f"checkpoint {path} is damaged: its checksum does not match")
-    return bytes(body)
+        raise ValueError(f"checkpoint {path} is damaged: its length or checksum does not match")
+    return bytes(body), True
 
 
 def verify(path: str | Path) -> dict:
-    """Checks a checkpoint's length and checksum; returns its meta. Reads the whole file.
+    """Checks a whole checkpoint file (length and checksum, or that it parses); returns its meta.
 
     Raises:
       FileNotFoundError: when there is no checkpoint.
@@ -51,23 +56,12 @@ def verify(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    size = path.stat().st_size
-    with open(path, "rb") as f:
-        if size >= _TRAILER.size:
-            f.seek(size - _TRAILER.size)
-            magic, length, _ = _TRAILER.unpack(f.read(_TRAILER.size))
-            if magic == _MAGIC and length != size - _TRAILER.size:
-                raise ValueError(f"checkpoint {path} is damaged: {size} bytes, expected "
-                                 f"{length + _TRAILER.size}")
-            if magic != _MAGIC:  # an older file or one cut short: it must parse
-                try:
-                    serialization.msgpack_restore(path.read_bytes())
-                except Exception as err:  # noqa: BLE001 - msgpack raises several kinds
-                    raise ValueError(f"checkpoint {path} is damaged: {err}") from None
-    _payload(path)
+    payload, checked = _payload(path)
     try:
+        if not checked:
+            serialization.msgpack_restore(payload)
         return read_meta(path)
-    except Exception as err:  # noqa: BLE001
+    except Exception as err:  # noqa: BLE001 - msgpack raises several kinds
         raise ValueError(f"checkpoint {path} is damaged: {err}") from None
 
 
@@ -129,7 +123,7 @@ def restore(path: str | Path, template) -> tuple[object, dict]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    payload = serialization.msgpack_restore(_payload(path))
+    payload = serialization.msgpack_restore(_payload(path)[0])
     template_leaves, treedef = jax.tree.flatten(template)
     saved = payload["leaves"]
     if len(saved) != len(template_leaves):

@@ -29,14 +29,15 @@ def _coerce(kind: type, raw: str, key: str) -> Any:
         try:
             return int(raw)
         except ValueError:
-            try:
-                value = float(raw)
-            except ValueError:
-                value = None
-            if value is not None and value.is_integer():
-                return int(value)
-            raise ValueError(f"bad value {raw!r} for {key}: expected a whole number "
-                             "such as 200000 or 2e5") from None
+            pass
+        try:
+            value = float(raw)
+        except ValueError:
+            value = float("nan")
+        if value.is_integer():
+            return int(value)
+        raise ValueError(f"bad value {raw!r} for {key}: expected a whole number "
+                         "such as 200000 or 2e5")
     try:
         return kind(raw)
     except ValueError:

@@ -169,18 +169,6 @@ def write_video(cfg: EvaluateConfig) -> None:
     print(f"wrote {cfg.video} ({cfg.video_episodes} episodes, {int(length.sum())} steps)")
 
 
-def check_run(cfg: EvaluateConfig) -> None:
-    """Checks a trained policy's run directory and `policy_seed` before any work."""
-    run_dir = Path(cfg.policy)
-    for name in ("config.json", POLICY_FILE):
-        if not (run_dir / name).is_file():
-            raise FileNotFoundError(f"{run_dir} holds no {name}: not a finished training run")
-    seeds = json.loads((run_dir / "config.json").read_text()).get("seeds", 1)
-    if not 0 <= cfg.policy_seed < seeds:
-        raise ValueError(f"policy_seed={cfg.policy_seed} is outside the run's {seeds} seed(s): "
-                         f"valid 0..{seeds - 1}")
-
-
 def _main(argv: list[str]) -> int:
     if any(a in HELP_WORDS for a in argv):
         print((__doc__ or "").strip())
@@ -190,8 +178,10 @@ def _main(argv: list[str]) -> int:
 
     tasks = list(TASKS) if cfg.task == "all" else [cfg.task]
     trained = cfg.policy not in (*VARIANTS, "all")  # a run directory
-    if trained:
-        check_run(cfg)
+    if trained:  # the run's files and policy_seed, before the table's first line
+        from ddpgwb_jax.policies import run_config
+
+        run_config(cfg.policy, cfg.policy_seed)
     if cfg.out:
         _writable_file(Path(cfg.out))
     variants = list(VARIANTS) if cfg.policy == "all" else [cfg.policy]

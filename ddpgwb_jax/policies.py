@@ -27,6 +27,24 @@ class TrainedPolicy(NamedTuple):
     apply: Callable  # (params, obs[, frames]) -> action: `act` with the parameters an argument
 
 
+def run_config(run_dir: str | Path, seed_index: int = 0) -> TrainConfig:
+    """The config of a finished run, checked to hold a policy and seed `seed_index` (0-based).
+
+    Raises:
+      FileNotFoundError: no config.json or policy.msgpack in run_dir.
+      ValueError: seed_index outside the run's seeds.
+    """
+    run_dir = Path(run_dir)
+    for name in ("config.json", POLICY_FILE):
+        if not (run_dir / name).is_file():
+            raise FileNotFoundError(f"{run_dir} holds no {name}: not a finished training run")
+    cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
+    if not 0 <= seed_index < cfg.seeds:
+        raise ValueError(f"policy_seed={seed_index} is outside the run's {cfg.seeds} seed(s): "
+                         f"valid 0..{cfg.seeds - 1}")
+    return cfg
+
+
 def load_policy(run_dir: str | Path, seed_index: int = 0) -> TrainedPolicy:
     """Loads seed `seed_index` (0-based, within the run's sweep) of a finished run's best actor.
 
@@ -37,13 +55,7 @@ def load_policy(run_dir: str | Path, seed_index: int = 0) -> TrainedPolicy:
     from ddpgwb_jax.training import agent_for, make_env_and_controllers, seed_keys
 
     run_dir = Path(run_dir)
-    for name in ("config.json", POLICY_FILE):
-        if not (run_dir / name).is_file():
-            raise FileNotFoundError(f"{run_dir} holds no {name}: not a finished training run")
-    cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
-    if not 0 <= seed_index < cfg.seeds:
-        raise ValueError(f"policy_seed {seed_index} outside the run's {cfg.seeds} seeds "
-                         f"(0..{cfg.seeds - 1})")
+    cfg = run_config(run_dir, seed_index)
     env, controllers = make_env_and_controllers(cfg)
     image = cfg.obs == "image"
     agent = agent_for(cfg, env, controllers, (2, cfg.image_size, cfg.image_size, 3)

@@ -110,6 +110,8 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
       evaluations or before `cfg.stop_after_s` seconds. With `cfg.checkpoint_every` 0 a run
       that stops early is tested and summarised instead (the summary's `stopped_early`).
     """
+    if resume:  # a damaged checkpoint is named before any work, not after the compile
+        checkpoint.verify(run_dir / CHECKPOINT)
     main = distributed.is_main()  # only process 0 writes files
     say = _notice(cfg.progress and main)
     say(f"building and compiling {cfg.task} {cfg.algo} x{cfg.seeds} seeds on "
@@ -124,8 +126,6 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     t0 = time.perf_counter()
     init_fn, eval_key_fn, abstract, lower = programs(trainer, shard, keys)
     check_fits(abstract, shard.mesh.devices.size)  # before compiling or writing anything
-    if resume:  # a damaged checkpoint is named before the compile, not after it
-        checkpoint.verify(run_dir / CHECKPOINT)
     # The two big programs compile side by side (XLA compiles outside the GIL).
     score_lowered = lower["score"]()
     with ThreadPoolExecutor(1) as pool:

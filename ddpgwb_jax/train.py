@@ -68,8 +68,6 @@ def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, 
         what is wrong and what is valid.
       Finished: `resume=` of a finished run.
     """
-    from ddpgwb_jax import checkpoint
-
     resume = [a.partition("=")[2] for a in argv if a.startswith("resume=")]
     if resume:
         run_dir = Path(resume[-1])
@@ -78,10 +76,11 @@ def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, 
         if not (run_dir / "config.json").is_file():
             raise FileNotFoundError(f"not a run directory (no config.json): {run_dir}")
         summary = run_dir / "summary.json"
-        if summary.is_file() and "stopped_early" not in json.loads(summary.read_text()):
+        done = json.loads(summary.read_text()) if summary.is_file() else {}
+        if done and "stopped_early" not in done:
             raise Finished(f"{run_dir} has finished (test success "
-                           f"{json.loads(summary.read_text())['test_success_mean']:.2%}); "
-                           f"nothing to resume: its results are in {summary}")
+                           f"{done['test_success_mean']:.2%}); nothing to resume: its results "
+                           f"are in {summary}")
         if not (run_dir / "checkpoint.msgpack").is_file():
             raise FileNotFoundError(
                 f"no checkpoint to resume from in {run_dir}: it stopped before its first one; "
@@ -91,8 +90,7 @@ def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, 
                              "runner.run, which the CLI cannot rebuild; resume it from Python with "
                              "the same ones (runner.run(cfg, run_dir, resume=True, ...))")
         cfg = for_session(from_dict(json.loads((run_dir / "config.json").read_text())), rest)
-        _writable_dir(run_dir)
-        checkpoint.verify(run_dir / "checkpoint.msgpack")
+        _writable_dir(run_dir)  # the checkpoint itself is verified first thing by runner.run
         return cfg, run_dir, True
     cfg = resolve(argv)
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")

@@ -76,7 +76,7 @@ def test_a_damaged_checkpoint_is_named_before_any_work(tmp_path, capsys):
     flipped = bytearray(data)
     flipped[len(data) // 2] ^= 0xFF  # one corrupt byte
     ckpt.write_bytes(bytes(flipped))
-    with pytest.raises(ValueError, match="is damaged: its checksum does not match"):
+    with pytest.raises(ValueError, match="is damaged: its length or checksum does not match"):
         checkpoint.verify(ckpt)
 
 

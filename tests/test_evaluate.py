@@ -95,7 +95,7 @@ def test_trained_policy_round_trip(tmp_path, key):
     second = jax.tree.map(lambda x: x[1], params)
     np.testing.assert_allclose(loaded.act(obs), agent.act(second, obs))
     assert not loaded.image
-    with pytest.raises(ValueError, match="policy_seed 2 outside the run's 2 seeds"):
+    with pytest.raises(ValueError, match=r"policy_seed=2 is outside the run's 2 seed\(s\)"):
         load_policy(run, 2)
     with pytest.raises(ValueError, match="trained on stacking, not cup_cup"):
         cli.parse_args([f"policy={run}", "task=cup_cup"])

@@ -159,7 +159,7 @@ def test_restore_refuses_a_checkpoint_of_another_config(tmp_path):
     from ddpgwb_jax import checkpoint
 
     path = tmp_path / "r" / "checkpoint.msgpack"
-    payload_meta = checkpoint.serialization.msgpack_restore(checkpoint._payload(path))["meta"]
+    payload_meta = checkpoint.serialization.msgpack_restore(checkpoint._payload(path)[0])["meta"]
     assert checkpoint.read_meta(path) == payload_meta and payload_meta["evals"] == 1
     assert checkpoint.verify(path) == payload_meta
 
