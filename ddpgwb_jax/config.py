@@ -7,10 +7,10 @@ result; any problem is a ValueError whose message is one line naming what is val
 import dataclasses
 import math
 
+from ddpgwb_jax.agent import registry
 from ddpgwb_jax.cli import apply_overrides
 from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES
 
-ALGOS = ("ddpgwb", "ddpgfd", "residual", "her")
 OBS_KINDS = ("state", "image")
 OVERLAP = ("auto", "on", "off")
 COMPUTE_DTYPES = ("float32", "bfloat16")
@@ -145,8 +145,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     """Checks a config; raises ValueError (one line naming the valid choices) on a bad value."""
     if cfg.task not in TASK_NAMES:
         raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASK_NAMES)}")
-    if cfg.algo not in ALGOS:
-        raise ValueError(f"unknown algo {cfg.algo!r}; valid algos: {', '.join(ALGOS)}")
+    algo = registry.check(cfg.algo)
     if cfg.preset not in PRESETS:
         raise ValueError(f"unknown preset {cfg.preset!r}; valid presets: {', '.join(PRESETS)}")
     bad = [c for c in cfg.agent.controllers if c not in CONTROLLER_VARIANTS]
@@ -168,8 +167,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown obs {cfg.obs!r}; valid obs: {', '.join(OBS_KINDS)}")
     if cfg.eval_overlap not in OVERLAP:
         raise ValueError(f"unknown eval_overlap {cfg.eval_overlap!r}; valid: {', '.join(OVERLAP)}")
-    if cfg.obs == "image" and cfg.algo != "ddpgwb":
-        raise ValueError(f"obs=image runs with algo=ddpgwb only, not {cfg.algo}")
+    if cfg.obs == "image" and not algo.images:
+        images = ", ".join(n for n, e in registry.ALGORITHMS.items() if e.images)
+        raise ValueError(f"obs=image runs with algo={images} only, not {cfg.algo}")
     for name in ("net_dtype", "image_dtype"):
         if getattr(cfg.agent, name) not in COMPUTE_DTYPES:
             raise ValueError(f"unknown agent.{name} {getattr(cfg.agent, name)!r}; valid: "

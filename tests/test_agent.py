@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ddpgwb_jax.agent.ddpgwb import make_agent
+from ddpgwb_jax.agent.registry import make_agent
 from ddpgwb_jax.config import AgentConfig
 from ddpgwb_jax.types import Transition
 

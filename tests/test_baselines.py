@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ddpgwb_jax.agent.ddpgwb import make_agent
+from ddpgwb_jax.agent.ddpgfd import make_demos
+from ddpgwb_jax.agent.registry import make_agent
 from ddpgwb_jax.config import AgentConfig
-from ddpgwb_jax.demos import make_demos
 from ddpgwb_jax.training import make_train, seed_keys
 from ddpgwb_jax.types import Transition
 from tests.test_train import CFG, CONTROLLERS
@@ -141,7 +141,7 @@ def _her_buffer(num_envs=2, lengths=((5, 3), (4, 4))):
 
 
 def test_her_goals_come_from_the_same_episodes_future_with_the_right_reward():
-    from ddpgwb_jax import her
+    from ddpgwb_jax.agent import her
 
     replay, capacity = _her_buffer()
     sample = jax.jit(her.make_her_sampler(capacity, 512, 2, 6, (0.0, 0.0, 0.0), future_p=0.8))
@@ -162,12 +162,12 @@ def test_her_goals_come_from_the_same_episodes_future_with_the_right_reward():
 
 
 def test_her_agent_updates_on_relabelled_batches(key):
-    from ddpgwb_jax import her
+    from ddpgwb_jax.agent import her
 
     replay, capacity = _her_buffer()
     sample = her.make_her_sampler(capacity, 64, 2, 6, her.GOAL_OFFSET["stacking"])
     agent = make_agent(AgentConfig(hidden=16), 20, 5, [lambda o: jnp.zeros(5)], algo="her",
-                       goal_offset=her.GOAL_OFFSET["stacking"])
+                       task="stacking")
     state = agent.init(key)
     state, metrics = jax.jit(agent.update)(state, sample(replay, key))
     assert np.isfinite(float(metrics["critic_loss"])) and float(metrics["bc_mask"]) == 0

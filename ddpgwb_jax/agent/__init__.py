@@ -1,1 +1,1 @@
-"""DDPGwB agent: networks and losses."""
+"""The algorithms (one module each, named in `registry`), their networks and losses."""

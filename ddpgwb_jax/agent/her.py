@@ -17,7 +17,18 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from ddpgwb_jax.buffer import ReplayState
+from ddpgwb_jax.agent.core import (
+    Agent,
+    AgentSpec,
+    Algorithm,
+    Batches,
+    ddpg_explore,
+    make_nets,
+    make_update,
+    stored_action_guides,
+)
+from ddpgwb_jax.buffer import Buffer, ReplayState
+from ddpgwb_jax.config import AgentConfig, TrainConfig
 from ddpgwb_jax.types import Transition
 
 ACHIEVED = slice(8, 11)  # object 0 position in the 20-D observation
@@ -83,3 +94,35 @@ def make_her_sampler(
                           next_obs=with_goal(next_obs, goal), t=data.t[idx])
 
     return sample
+
+
+def make_agent(cfg: AgentConfig, spec: AgentSpec) -> Agent:
+    """Goal-conditioned DDPG.
+
+    The networks see the observation with the task's goal appended (scaled like object 0's
+    position); `act` and `explore` append the desired goal themselves.
+    """
+    offset = GOAL_OFFSET[spec.task]
+    nets = make_nets(cfg, spec, appended=ACHIEVED)
+
+    def policy_input(obs):
+        return with_goal(obs, desired_goal(obs, offset))
+
+    def act(actor_params, obs: jax.Array, frames: jax.Array | None = None) -> jax.Array:
+        return nets.pi(actor_params, policy_input(obs), frames)
+
+    update = make_update(cfg, nets, stored_action_guides, base_targets=False)
+    return Agent(init=nets.init, explore=ddpg_explore(cfg, nets, spec.act_dim, policy_input),
+                 act=act, update=update)
+
+
+def make_batches(cfg: TrainConfig, env, controllers, buffer: Buffer) -> Batches:
+    """No data of its own; batches relabelled by `make_her_sampler`."""
+    del env, controllers, buffer
+    sample = make_her_sampler(cfg.buffer_capacity, cfg.agent.batch_size, cfg.num_envs,
+                              cfg.episode_length, GOAL_OFFSET[cfg.task])
+    return Batches(init=lambda key, template: None,
+                   sample=lambda replay, data, key, key_data: (sample(replay, key), None))
+
+
+ALGORITHM = Algorithm(make_agent=make_agent, make_batches=make_batches)

@@ -1,7 +1,9 @@
-"""Demonstrations for DDPG w/ BC + Demo (Nair et al. 2018).
+"""DDPG w/ BC + Demo (Nair et al. 2018), SPEC §4.
 
-Successful base-controller episodes, collected on device into their own replay buffer before
-training (SPEC §4).
+Plain DDPG exploration and critic target; the Q-filtered BC term pulls mu(s) towards the
+demonstrated action, on demo rows only. The demos are successful base-controller episodes,
+collected on device into their own replay buffer before training; every batch is `demo_batch`
+demo rows followed by `batch_size` agent rows.
 """
 
 from typing import Callable, NamedTuple
@@ -9,8 +11,18 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ddpgwb_jax.agent.core import (
+    Agent,
+    AgentSpec,
+    Algorithm,
+    Batches,
+    ddpg_explore,
+    make_nets,
+    make_update,
+    stored_action_guides,
+)
 from ddpgwb_jax.buffer import Buffer, ReplayState, make_buffer
-from ddpgwb_jax.config import TrainConfig
+from ddpgwb_jax.config import AgentConfig, TrainConfig
 from ddpgwb_jax.evaluation import chunk_size
 from ddpgwb_jax.types import Transition
 
@@ -86,3 +98,32 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
 
     is_demo = jnp.arange(n_demo + cfg.agent.batch_size) < n_demo
     return Demos(buffer=buffer, batch_size=n_demo, is_demo=is_demo, collect=collect)
+
+
+def make_agent(cfg: AgentConfig, spec: AgentSpec) -> Agent:
+    """DDPG whose actor clones the demo rows' actions where the critic prefers them."""
+    nets = make_nets(cfg, spec)
+
+    def act(actor_params, obs: jax.Array, frames: jax.Array | None = None) -> jax.Array:
+        return nets.pi(actor_params, obs, frames)
+
+    update = make_update(cfg, nets, stored_action_guides, base_targets=False)
+    return Agent(init=nets.init, explore=ddpg_explore(cfg, nets, spec.act_dim), act=act,
+                 update=update)
+
+
+def make_batches(cfg: TrainConfig, env, controllers, buffer: Buffer) -> Batches:
+    """The first controller's demos, collected once; batches of demo rows then agent rows."""
+    del buffer  # the agent rows come from a uniform buffer of batch_size rows
+    demo = make_demos(cfg, env, controllers[0])
+    agent_rows = make_buffer(cfg.buffer_capacity, cfg.agent.batch_size)
+
+    def sample(replay: ReplayState, demos: ReplayState, key: jax.Array, key_demo: jax.Array):
+        batch = jax.tree.map(lambda d, x: jnp.concatenate([d, x]),
+                             demo.buffer.sample(demos, key_demo), agent_rows.sample(replay, key))
+        return batch, demo.is_demo
+
+    return Batches(init=demo.collect, sample=sample)
+
+
+ALGORITHM = Algorithm(make_agent=make_agent, make_batches=make_batches)
