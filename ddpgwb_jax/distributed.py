@@ -16,6 +16,7 @@ import os
 import jax
 import numpy as np
 from jax.experimental import multihost_utils
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 ENV_VARS = ("DDPGWB_COORDINATOR", "DDPGWB_NUM_PROCESSES", "DDPGWB_PROCESS_ID")
 
@@ -90,3 +91,44 @@ def to_devices(tree, sharding):
         return jax.device_put(np.asarray(x), sharding)
 
     return jax.tree.map(put, tree)
+
+
+def seed_sharding(cfg) -> NamedSharding:
+    """Shards the leading seed axis over the local devices (all, or `cfg.devices` of them).
+
+    Seeds never interact, so each device runs its share of seeds with no communication. The
+    device count used is the largest that divides the number of seeds. Under jax.distributed
+    (several processes) the mesh spans every process's devices, which must divide the seeds.
+    """
+    if jax.process_count() > 1:
+        devices = jax.devices()
+        if cfg.seeds % len(devices):
+            raise ValueError(f"seeds ({cfg.seeds}) must be a multiple of the {len(devices)} "
+                             f"devices of the {jax.process_count()} processes")
+        return NamedSharding(Mesh(np.array(devices), ("seed",)), PartitionSpec("seed"))
+    available = jax.local_devices()
+    wanted = len(available) if cfg.devices == "all" else min(int(cfg.devices), len(available))
+    n = max(d for d in range(1, wanted + 1) if cfg.seeds % d == 0)
+    return NamedSharding(Mesh(np.array(available[:n]), ("seed",)), PartitionSpec("seed"))
+
+
+def device_bytes_limit() -> int | None:
+    """Bytes JAX may allocate on the first local device (None where it does not say: CPU)."""
+    stats = jax.local_devices()[0].memory_stats()
+    return stats.get("bytes_limit") if stats else None
+
+
+def check_fits(abstract, devices: int) -> None:
+    """Raises ValueError (one line) when the training state alone exceeds a device's memory.
+
+    The state (replay buffers above all: an image transition takes ~99.5 kB) is split evenly
+    over the devices that hold the seeds.
+    """
+    limit = device_bytes_limit()
+    need = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(abstract)) / devices
+    if limit and need > limit:
+        raise ValueError(
+            f"the training state needs {need / 1e9:.1f} GB per device, more than the "
+            f"{limit / 1e9:.1f} GB JAX may use on this {card()}; lower "
+            "agent.buffer_size or seeds, or let JAX take more of the card "
+            "(XLA_PYTHON_CLIENT_MEM_FRACTION, 0.75 by default)")

@@ -5,9 +5,8 @@ only copies the period's small record back, writes metrics rows, shows progress 
 `checkpoint_every` periods, writes the whole state. Nothing here runs inside jit.
 """
 
-import datetime
+import dataclasses
 import json
-import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -16,60 +15,16 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jax.sharding import NamedSharding
 
-from ddpgwb_jax import checkpoint, distributed
+from ddpgwb_jax import checkpoint, distributed, run_files
 from ddpgwb_jax.config import TrainConfig, to_dict
+from ddpgwb_jax.distributed import seed_sharding
 from ddpgwb_jax.names import CUSTOM_PARTS_FILE, POLICY_FILE
 from ddpgwb_jax.training import PeriodRecord, Trainer, make_train, seed_keys
 
 CHECKPOINT = "checkpoint.msgpack"
-
-
-def _write_json(path: Path, doc: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    os.replace(tmp, path)
-
-
-def _rows(cfg: TrainConfig, rec: PeriodRecord, evals_done: int, wall: float) -> list[dict]:
-    host = distributed.to_host(rec._asdict())
-    rows = []
-    for i in range(cfg.seeds):
-        row = {"eval": evals_done, "seed": cfg.seed + i, "wall_s": round(wall, 2)}
-        for k, v in host.items():
-            v = np.asarray(v)[i]
-            row[k] = int(v) if np.issubdtype(v.dtype, np.integer) else round(float(v), 6)
-        rows.append(row)
-    return rows
-
-
-def _truncate_metrics(path: Path, evals_done: int) -> None:
-    """Drops rows written after the checkpoint (a run stopped between the two)."""
-    if not path.exists():
-        return
-    keep = [ln for ln in path.read_text().splitlines()
-            if ln and json.loads(ln)["eval"] <= evals_done]
-    path.write_text("".join(ln + "\n" for ln in keep))
-
-
-def seed_sharding(cfg: TrainConfig) -> NamedSharding:
-    """Shards the leading seed axis over the local devices (all, or `cfg.devices` of them).
-
-    Seeds never interact, so each device runs its share of seeds with no communication. The
-    device count used is the largest that divides the number of seeds. Under jax.distributed
-    (several processes) the mesh spans every process's devices, which must divide the seeds.
-    """
-    if jax.process_count() > 1:
-        devices = jax.devices()
-        if cfg.seeds % len(devices):
-            raise ValueError(f"seeds ({cfg.seeds}) must be a multiple of the {len(devices)} "
-                             f"devices of the {jax.process_count()} processes")
-        return NamedSharding(Mesh(np.array(devices), ("seed",)), PartitionSpec("seed"))
-    available = jax.local_devices()
-    wanted = len(available) if cfg.devices == "all" else min(int(cfg.devices), len(available))
-    n = max(d for d in range(1, wanted + 1) if cfg.seeds % d == 0)
-    return NamedSharding(Mesh(np.array(available[:n]), ("seed",)), PartitionSpec("seed"))
+__all__ = ["CHECKPOINT", "programs", "run", "seed_sharding"]
 
 
 def programs(trainer: Trainer, shard: NamedSharding, keys: jax.Array):
@@ -93,6 +48,105 @@ def programs(trainer: Trainer, shard: NamedSharding, keys: jax.Array):
     return init_fn, eval_key_fn, abstract, lower
 
 
+@dataclasses.dataclass
+class _Session:
+    """A run's bookkeeping across its sessions (what a checkpoint's meta carries)."""
+
+    evals_done: int = 0
+    elapsed: float = 0.0  # wall-clock seconds of earlier sessions
+    timings: dict = dataclasses.field(
+        default_factory=lambda: {"compile_s": 0.0, "train_s": 0.0, "test_s": 0.0})
+    command: str = ""  # the first session's command line
+    resumes: list = dataclasses.field(default_factory=list)  # those of the later sessions
+
+    def meta(self, wall: float) -> dict:
+        return {"evals": self.evals_done, "wall_s": wall, "timings": self.timings,
+                "command": self.command, "resumes": self.resumes}
+
+
+class _Evaluations:
+    """A period with its evaluation, separate or overlapped, behind one interface.
+
+    `period(state, write)` trains one period and calls `write(rec)` for each evaluation that
+    finished with it: its own (separate), or that of `eval_slots` periods earlier (overlapped,
+    none in the first `eval_slots` periods). `finish(state, write)` ends the evaluations still
+    under way on their own, oldest first, so that a checkpoint never holds one.
+    """
+
+    def __init__(self, trainer: Trainer, shard: NamedSharding, learn_c, score_c, eval_key_fn):
+        self.trainer, self.learn_c, self.score_c = trainer, learn_c, score_c
+        self.pending = 0  # evaluations under way
+        if trainer.overlap:
+            self.record_pending = jax.jit(jax.vmap(trainer.record_pending), donate_argnums=0,
+                                          out_shardings=shard)
+            # the actor and key of each seed's oldest evaluation under way
+            self.oldest = jax.jit(jax.vmap(trainer.first_pending), out_shardings=shard)
+        else:
+            self.record = jax.jit(jax.vmap(trainer.record), donate_argnums=0,
+                                  out_shardings=shard)
+            self.eval_key = eval_key_fn
+
+    def period(self, state, write):
+        if self.trainer.overlap:
+            state, rec = self.learn_c(state)
+            if self.pending == self.trainer.eval_slots:  # the oldest finished with this period
+                write(rec)
+            self.pending = min(self.pending + 1, self.trainer.eval_slots)
+            return state
+        state, learn_metrics = self.learn_c(state)
+        sums = self.score_c(state.agent.actor_params, self.eval_key(state))
+        state, rec = self.record(state, learn_metrics, sums)
+        write(rec)
+        return state
+
+    def finish(self, state, write):
+        for _ in range(self.pending):
+            state, rec = self.record_pending(state, self.score_c(*self.oldest(state)))
+            write(rec)
+        self.pending = 0
+        return state
+
+
+def _compile(trainer: Trainer, shard: NamedSharding, keys: jax.Array):
+    """(init_fn, eval_key_fn, abstract state, compiled period, compiled test batch)."""
+    init_fn, eval_key_fn, abstract, lower = programs(trainer, shard, keys)
+    # before compiling or writing anything
+    distributed.check_fits(abstract, shard.mesh.devices.size)
+    # The two big programs compile side by side (XLA compiles outside the GIL).
+    score_lowered = lower["score"]()
+    with ThreadPoolExecutor(1) as pool:
+        score_future = pool.submit(score_lowered.compile)
+        learn_c = lower["learn"]().compile()
+        score_c = score_future.result()
+    return init_fn, eval_key_fn, abstract, learn_c, score_c
+
+
+def _open(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, custom: list,
+          main: bool, abstract, start):
+    """(state, session): restored from the checkpoint, or `start()` of a new run.
+
+    A new run's directory gets its config.json (and a note of parts passed in from Python).
+    """
+    metrics_path = run_dir / "metrics.jsonl"
+    if resume:
+        state, meta = checkpoint.restore(run_dir / CHECKPOINT, abstract)
+        session = _Session(meta["evals"], meta["wall_s"], meta["timings"],
+                           meta.get("command", command), [*meta.get("resumes", []), command])
+        if main:
+            run_files.truncate_metrics(metrics_path, session.evals_done)
+        return state, session
+    if main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        metrics_path.unlink(missing_ok=True)  # of a start that died before its checkpoint
+        run_files.write_json(run_dir / "config.json", to_dict(cfg))
+        if custom:
+            run_files.write_json(run_dir / CUSTOM_PARTS_FILE, {
+                "passed_to_runner_run": custom,
+                "note": "not built from config.json; continue this run from Python with the "
+                        "same ones: runner.run(cfg, run_dir, resume=True, ...)"})
+    return start(), _Session(command=command)
+
+
 def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = "",
         env=None, controllers=None) -> dict | None:
     """Runs (or continues) a training run and writes its files.
@@ -113,70 +167,53 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     if resume:  # a damaged checkpoint is named before any work, not after the compile
         checkpoint.verify(run_dir / CHECKPOINT)
     main = distributed.is_main()  # only process 0 writes files
-    say = _notice(cfg.progress and main)
+    say = run_files.notice(cfg.progress and main)
     say(f"building and compiling {cfg.task} {cfg.algo} x{cfg.seeds} seeds on "
         f"{distributed.card()} (minutes on a CPU the first time; cached after) ...")
     trainer = make_train(cfg, env, controllers)
     shard = seed_sharding(cfg)  # every array below has the seed axis first
-    overlap = trainer.overlap  # a period's evaluation runs during the next period
-    record_fn = jax.jit(jax.vmap(trainer.record), donate_argnums=0, out_shardings=shard)
     keys = distributed.to_devices(seed_keys(cfg), shard)
-    timings = {"compile_s": 0.0, "train_s": 0.0, "test_s": 0.0}
-
     t0 = time.perf_counter()
-    init_fn, eval_key_fn, abstract, lower = programs(trainer, shard, keys)
-    check_fits(abstract, shard.mesh.devices.size)  # before compiling or writing anything
-    # The two big programs compile side by side (XLA compiles outside the GIL).
-    score_lowered = lower["score"]()
-    with ThreadPoolExecutor(1) as pool:
-        score_future = pool.submit(score_lowered.compile)
-        learn_c = lower["learn"]().compile()
-        score_c = score_future.result()
-    metrics_path = run_dir / "metrics.jsonl"
+    init_fn, eval_key_fn, abstract, learn_c, score_c = _compile(trainer, shard, keys)
+    custom = [name for name, part in (("env", env), ("controllers", controllers))
+              if part is not None]
+    state, session = _open(cfg, run_dir, resume, command, custom, main, abstract,
+                           lambda: init_fn(keys))
     if resume:
-        state, meta = checkpoint.restore(run_dir / CHECKPOINT, abstract)
         state = distributed.to_devices(state, shard)
-        evals_done, elapsed = meta["evals"], meta["wall_s"]
-        timings = meta["timings"]
-        # the first session's command is the run's; each resume is listed after it
-        resumes = [*meta.get("resumes", []), command]
-        command = meta.get("command", command)
-        if main:
-            _truncate_metrics(metrics_path, evals_done)
-    else:
-        resumes = []
-        if main:
-            run_dir.mkdir(parents=True, exist_ok=True)
-            metrics_path.unlink(missing_ok=True)  # of a start that died before its checkpoint
-            _write_json(run_dir / "config.json", to_dict(cfg))
-            custom = [name for name, part in (("env", env), ("controllers", controllers))
-                      if part is not None]
-            if custom:
-                _write_json(run_dir / CUSTOM_PARTS_FILE, {
-                    "passed_to_runner_run": custom,
-                    "note": "not built from config.json; continue this run from Python with the "
-                            "same ones: runner.run(cfg, run_dir, resume=True, ...)"})
-        state = init_fn(keys)
-        evals_done, elapsed = 0, 0.0
     jax.block_until_ready(state)
-    timings["compile_s"] += time.perf_counter() - t0
+    session.timings["compile_s"] += time.perf_counter() - t0
     say(f"compiled in {time.perf_counter() - t0:.0f} s")
-    start_wall = t0  # wall-clock counts from this process start, plus earlier sessions
+    evaluations = _Evaluations(trainer, shard, learn_c, score_c, eval_key_fn)
+    state = _periods(cfg, run_dir, state, session, evaluations, t0, main)
+    if session.evals_done < cfg.num_evals and cfg.checkpoint_every > 0:
+        return None
+    return _final_test(cfg, run_dir, trainer, state, session, score_c, shard, t0, main)
 
+
+def _periods(cfg: TrainConfig, run_dir: Path, state, session: _Session,
+             evaluations: _Evaluations, t0: float, main: bool):
+    """Trains period after period until the run's end or its stop; returns the state.
+
+    Rows are written as evaluations finish (with overlap, a period's row after the
+    `eval_slots` periods that carried its evaluation). Before each checkpoint the evaluations
+    under way finish on their own, so a checkpoint never holds one and `evals_done` periods
+    always have their rows.
+    """
+    metrics_path = run_dir / "metrics.jsonl"
     stop = min(cfg.num_evals, cfg.stop_after) if cfg.stop_after else cfg.num_evals
     # checkpoint_every=0: no checkpoints (a state too big to save); a run stopped early then
     # ends like a finished one, with the final test of its best parameters so far
     saving = cfg.checkpoint_every > 0
-    bar = _progress(cfg, evals_done) if main else None
-    if overlap:
-        record_pending_fn = jax.jit(jax.vmap(trainer.record_pending), donate_argnums=0,
-                                    out_shardings=shard)
-        # the actor and key of each seed's oldest evaluation under way
-        oldest_fn = jax.jit(jax.vmap(trainer.first_pending), out_shardings=shard)
+    bar = run_files.progress_bar(cfg, session.evals_done) if main else None
+    rows_done = session.evals_done
 
-    def write_rows(rec: PeriodRecord, evals: int) -> None:
+    def write(rec: PeriodRecord) -> None:
+        nonlocal rows_done
         rec = jax.block_until_ready(rec)  # the period's wall-clock ends with its results
-        rows = _rows(cfg, rec, evals, elapsed + time.perf_counter() - start_wall)
+        rows_done += 1
+        rows = run_files.metric_rows(cfg, rec, rows_done,
+                                     session.elapsed + time.perf_counter() - t0)
         if main:
             with metrics_path.open("a") as f:
                 f.write("".join(json.dumps(r) + "\n" for r in rows))
@@ -186,57 +223,42 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
                 f"train {np.mean([r['train_success'] for r in rows]):.0%} "
                 f"eps {rows[0]['epsilon']:.2f}", refresh=False)
 
-    # With overlap the row of period k is written after period k + eval_slots (its evaluation
-    # ran during the periods between); before a checkpoint the evaluations under way finish on
-    # their own, oldest first, so a checkpoint never holds one and `evals_done` periods always
-    # have their rows.
-    slots, pending = trainer.eval_slots, 0  # evaluations under way
     since_ckpt = 0
     t_loop = time.perf_counter()
     t_period, period_s, save_s = t_loop, 0.0, 0.0
-    while evals_done < stop:
-        if overlap:
-            state, rec = learn_c(state)
-            if pending == slots:  # the oldest evaluation finished with this period
-                write_rows(rec, evals_done - slots + 1)
-            pending = min(pending + 1, slots)
-        else:
-            state, learn_metrics = learn_c(state)
-            sums = score_c(state.agent.actor_params, eval_key_fn(state))
-            state, rec = record_fn(state, learn_metrics, sums)
-            write_rows(rec, evals_done + 1)
-        evals_done += 1
+    while session.evals_done < stop:
+        state = evaluations.period(state, write)
+        session.evals_done += 1
         since_ckpt += 1
         if bar is not None:
             bar.update(cfg.steps_per_eval)
         now = time.perf_counter()
         period_s, t_period = now - t_period, now
-        if evals_done < stop and _out_of_time(cfg, now - t0, period_s, save_s):
-            stop = evals_done
-        if evals_done == stop or (saving and since_ckpt >= cfg.checkpoint_every):
-            for i in range(pending):
-                state, rec = record_pending_fn(state, score_c(*oldest_fn(state)))
-                write_rows(rec, evals_done - pending + 1 + i)
-            pending = 0
-            timings["train_s"] += time.perf_counter() - t_loop
+        if session.evals_done < stop and _out_of_time(cfg, now - t0, period_s, save_s):
+            stop = session.evals_done
+        if session.evals_done == stop or (saving and since_ckpt >= cfg.checkpoint_every):
+            state = evaluations.finish(state, write)
+            session.timings["train_s"] += time.perf_counter() - t_loop
             t_loop = time.perf_counter()
-            wall = elapsed + time.perf_counter() - start_wall
             if saving:
                 checkpoint.save(run_dir / CHECKPOINT, state,
-                                {"evals": evals_done, "wall_s": wall, "timings": timings,
-                                 "command": command, "resumes": resumes})
+                                session.meta(session.elapsed + time.perf_counter() - t0))
             since_ckpt = 0
             t_period = time.perf_counter()
             save_s = t_period - t_loop
     if bar is not None:
         bar.close()
-    if evals_done < cfg.num_evals and saving:
-        return None
+    return state
 
+
+def _final_test(cfg: TrainConfig, run_dir: Path, trainer: Trainer, state, session: _Session,
+                score_c, shard: NamedSharding, t0: float, main: bool) -> dict:
+    """The final test of every seed's best actor; writes the policy and summary.json."""
     t_test = time.perf_counter()
     test_keys = jax.jit(jax.vmap(trainer.test_keys), out_shardings=shard)(state)
     chunks = test_keys.shape[1]
-    say(f"final test of the best parameters: {cfg.test_episodes} episodes per seed")
+    run_files.notice(cfg.progress and main)(
+        f"final test of the best parameters: {cfg.test_episodes} episodes per seed")
     sums = None
     for j in range(chunks):
         part = score_c(state.best_actor_params, test_keys[:, j])
@@ -246,39 +268,17 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
             print(f"\r  test {(j + 1) * cfg.eval_episodes}/{cfg.test_episodes} episodes",
                   end="\n" if j + 1 == chunks else "", file=sys.stderr, flush=True)
     test = distributed.to_host(jax.vmap(trainer.test_record)(state, sums)._asdict())
-    timings["test_s"] += time.perf_counter() - t_test
-    wall = elapsed + time.perf_counter() - start_wall
-    summary = _summary(cfg, test, timings, wall, command, shard.mesh.devices.size, evals_done)
-    if resumes:
-        summary["resumes"] = resumes
+    session.timings["test_s"] += time.perf_counter() - t_test
+    wall = session.elapsed + time.perf_counter() - t0
+    summary = run_files.summary(cfg, test, session.timings, wall, session.command,
+                                shard.mesh.devices.size, session.evals_done)
+    if session.resumes:
+        summary["resumes"] = session.resumes
     # the best actor of every seed, for `python -m ddpgwb_jax.evaluate policy=<run dir>`
     checkpoint.save(run_dir / POLICY_FILE, state.best_actor_params, {"seeds": cfg.seeds})
     if main:
-        _write_json(run_dir / "summary.json", summary)
+        run_files.write_json(run_dir / "summary.json", summary)
     return summary
-
-
-def device_bytes_limit() -> int | None:
-    """Bytes JAX may allocate on the first local device (None where it does not say: CPU)."""
-    stats = jax.local_devices()[0].memory_stats()
-    return stats.get("bytes_limit") if stats else None
-
-
-def check_fits(abstract, devices: int) -> None:
-    """Raises ValueError (one line) when the training state alone exceeds a device's memory.
-
-    The state (replay buffers above all: an image transition takes ~99.5 kB) is split evenly
-    over the devices that hold the seeds.
-    """
-    limit = device_bytes_limit()
-    need = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(abstract)) / devices
-    if limit and need > limit:
-        raise ValueError(
-            f"the training state needs {need / 1e9:.1f} GB per device, more than the "
-            f"{limit / 1e9:.1f} GB JAX may use on this {distributed.card()}; lower "
-            "agent.buffer_size or seeds, or let JAX take more of the card "
-            "(XLA_PYTHON_CLIENT_MEM_FRACTION, 0.75 by default)")
-
 
 def _out_of_time(cfg: TrainConfig, session_s: float, period_s: float, save_s: float) -> bool:
     """Whether to stop now, before `cfg.stop_after_s` seconds of this session.
@@ -297,57 +297,3 @@ def _out_of_time(cfg: TrainConfig, session_s: float, period_s: float, save_s: fl
 
         late = bool(multihost_utils.broadcast_one_to_all(np.array(late)))
     return late
-
-
-def _notice(on: bool):
-    """A printer of one-line progress notices to stderr (or a no-op)."""
-
-    def say(text: str) -> None:
-        if on:
-            print(text, file=sys.stderr, flush=True)
-
-    return say
-
-
-def _progress(cfg: TrainConfig, evals_done: int):
-    if not cfg.progress:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=cfg.num_evals * cfg.steps_per_eval, initial=evals_done * cfg.steps_per_eval,
-                unit="step", unit_scale=True, dynamic_ncols=True, mininterval=1.0,
-                desc=f"{cfg.task} x{cfg.seeds} seeds")
-
-
-def _summary(cfg: TrainConfig, test: dict, timings: dict, wall: float, command: str,
-             devices: int, evals_done: int) -> dict:
-    seeds = []
-    for i in range(cfg.seeds):
-        seeds.append({
-            "seed": cfg.seed + i,
-            "best_eval_success": round(float(test["best_eval_success"][i]), 4),
-            "test_success": round(float(test["success"][i]), 4),
-            "test_mean_steps": round(float(test["mean_steps"][i]), 2),
-            "test_misbehaviour": round(float(test["misbehaviour"][i]), 4),
-            "train_success": round(float(test["train_success"][i]), 4),
-            "wall_s": round(wall, 1),  # seeds run together in one program
-        })
-    doc = {
-        "card": distributed.card(),
-        "date": datetime.date.today().isoformat(),
-        "command": command,
-        "task": cfg.task,
-        "algo": cfg.algo,
-        "env_steps_per_seed": evals_done * cfg.steps_per_eval,
-        "test_episodes": cfg.test_episodes,
-        "test_success_mean": round(float(np.mean(test["success"])), 4),
-        "train_success_mean": round(float(np.mean(test["train_success"])), 4),
-        "wall_s": round(wall, 1),
-        "devices": devices,
-        "timings_s": {k: round(v, 1) for k, v in timings.items()},
-        "seeds": seeds,
-    }
-    if evals_done < cfg.num_evals:  # stopped early without checkpoints (checkpoint_every=0)
-        doc["stopped_early"] = {"evaluations": evals_done, "of": cfg.num_evals,
-                                "planned_env_steps_per_seed": cfg.num_evals * cfg.steps_per_eval}
-    return doc

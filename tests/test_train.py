@@ -199,10 +199,10 @@ def test_overlapped_evaluation_writes_the_rows_of_separate_evaluations(
 
 
 def test_a_state_too_big_for_the_device_fails_before_any_work(tmp_path, monkeypatch, capsys):
-    from ddpgwb_jax import runner
+    from ddpgwb_jax import distributed
     from ddpgwb_jax.train import main
 
-    monkeypatch.setattr(runner, "device_bytes_limit", lambda: 10_000)
+    monkeypatch.setattr(distributed, "device_bytes_limit", lambda: 10_000)
     with pytest.raises(ValueError, match=r"the training state needs 0\.0 GB per device, more "
                                          r"than the 0\.0 GB JAX may use"):
         run(CFG, tmp_path / "r", env=ToyEnv(), controllers=CONTROLLERS)
