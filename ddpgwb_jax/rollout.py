@@ -18,6 +18,7 @@ import numpy as np  # noqa: E402
 
 from ddpgwb_jax.cli import HELP_WORDS, guarded, parse_overrides  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES  # noqa: E402
+from ddpgwb_jax.obs_layout import OBJ0_POS, OBJ1_POS  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,7 +102,7 @@ def _main(argv: list[str]) -> int:
     print("env | hand xyz start -> end | object0 moved (m) | object1 moved (m) | success | steps")
     for i in range(cfg.num_envs):
         first, last = r["first"][i], r["last"][i]
-        moved = [np.linalg.norm(last[s] - first[s]) for s in (slice(8, 11), slice(14, 17))]
+        moved = [np.linalg.norm(last[s] - first[s]) for s in (OBJ0_POS, OBJ1_POS)]
         print(f"{i:3d} | {np.round(first[:3], 3)} -> {np.round(last[:3], 3)} | {moved[0]:.3f} | "
               f"{moved[1]:.3f} | {bool(r['success'][i])} | {int(r['steps'][i])}")
     print(f"success {r['success'].mean():.0%} of {cfg.num_envs} episodes "

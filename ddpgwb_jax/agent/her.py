@@ -29,10 +29,11 @@ from ddpgwb_jax.agent.core import (
 )
 from ddpgwb_jax.buffer import Buffer, ReplayState
 from ddpgwb_jax.config import AgentConfig, TrainConfig
+from ddpgwb_jax.obs_layout import OBJ0_POS, OBJ1_POS
 from ddpgwb_jax.types import Transition
 
-ACHIEVED = slice(8, 11)  # object 0 position in the 20-D observation
-TARGET = slice(14, 17)  # object 1 position
+ACHIEVED = OBJ0_POS  # the achieved goal: object 0's position
+TARGET = OBJ1_POS  # the goal is object 1's position plus the task's offset
 GOAL_OFFSET = {"stacking": (0.0, 0.0, 0.05), "block_cup": (0.0, 0.0, -0.035),
                "cup_cup": (0.0, 0.0, 0.015)}
 GOAL_TOLERANCE = 0.02

@@ -11,6 +11,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ddpgwb_jax.obs_layout import PROPRIO
+
 _NHWC = ("NHWC", "HWIO", "NHWC")
 
 
@@ -172,7 +174,8 @@ class ImageActor(nn.Module):
     act_dim: int = 5
     hidden: Sequence[int] = (256, 256)
     channels: int = 8
-    proprio_dim: int = 8  # leading entries of the state observation: hand pose, opening, force
+    # leading entries of the state observation: hand pose, opening, force
+    proprio_dim: int = PROPRIO.stop
     dtype: str = "float32"  # compute dtype of the convolutions: float32 or bfloat16
 
     @nn.compact

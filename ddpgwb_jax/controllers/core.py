@@ -14,9 +14,16 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-# Slices of the 20-D state observation (SPEC §1 order).
-EE_POS, EE_YAW, OPENING, FORCE = slice(0, 3), 5, 6, 7
-OBJ0_POS, OBJ0_YAW, OBJ1_POS, OBJ1_YAW = slice(8, 11), 13, slice(14, 17), 19
+from ddpgwb_jax.obs_layout import (  # noqa: F401
+    EE_POS,
+    EE_YAW,
+    FORCE,
+    OBJ0_POS,
+    OBJ0_YAW,
+    OBJ1_POS,
+    OBJ1_YAW,
+    OPENING,
+)
 
 
 class TemplateParams(NamedTuple):

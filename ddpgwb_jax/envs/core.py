@@ -18,9 +18,18 @@ from flax import struct
 
 from ddpgwb_jax._mjx import mjx
 from ddpgwb_jax.envs import iiwa
+from ddpgwb_jax.obs_layout import (
+    ACT_DIM,
+    EE_POS,
+    EE_YAW,
+    OBJ0_POS,
+    OBJ0_YAW,
+    OBJ1_POS,
+    OBJ1_YAW,
+    OBS_DIM,
+    one,
+)
 
-OBS_DIM = 20
-ACT_DIM = 5
 # Typical centre and spread of each observation entry (hand position, hand roll/pitch/yaw,
 # opening, finger force, then each object's position and roll/pitch/yaw): a fixed input scaling
 # for the networks (`agent.obs_norm`), from the workspace, the opening range and the grip force.
@@ -41,8 +50,8 @@ MAX_STATE_VALUE = 1e10
 
 def relative_features(obs: jax.Array) -> jax.Array:
     """[..., 20] state observation -> [..., 8] hand-to-object and object-to-target offsets."""
-    ee, obj0, obj1 = obs[..., 0:3], obs[..., 8:11], obs[..., 14:17]
-    yaw_ee, yaw0, yaw1 = obs[..., 5:6], obs[..., 13:14], obs[..., 19:20]
+    ee, obj0, obj1 = obs[..., EE_POS], obs[..., OBJ0_POS], obs[..., OBJ1_POS]
+    yaw_ee, yaw0, yaw1 = (obs[..., one(i)] for i in (EE_YAW, OBJ0_YAW, OBJ1_YAW))
     return jnp.concatenate([(obj0 - ee) / REL_SCALE, (obj1 - obj0) / REL_SCALE,
                             yaw0 - yaw_ee, yaw1 - yaw0], axis=-1)
 
