@@ -7,9 +7,10 @@ result; any problem is a ValueError whose message is one line naming what is val
 import dataclasses
 import math
 
+from ddpgwb_jax import tasks
 from ddpgwb_jax.agent import registry
 from ddpgwb_jax.cli import apply_overrides
-from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES
+from ddpgwb_jax.names import CONTROLLER_VARIANTS
 
 OBS_KINDS = ("state", "image")
 OVERLAP = ("auto", "on", "off")
@@ -143,8 +144,7 @@ _PRESETS = {
 
 def validate(cfg: TrainConfig) -> TrainConfig:
     """Checks a config; raises ValueError (one line naming the valid choices) on a bad value."""
-    if cfg.task not in TASK_NAMES:
-        raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASK_NAMES)}")
+    tasks.check(cfg.task)
     algo = registry.check(cfg.algo)
     if cfg.preset not in PRESETS:
         raise ValueError(f"unknown preset {cfg.preset!r}; valid presets: {', '.join(PRESETS)}")

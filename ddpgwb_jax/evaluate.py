@@ -23,10 +23,10 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from ddpgwb_jax import tasks as task_registry  # noqa: E402
 from ddpgwb_jax.cli import HELP_WORDS, guarded, parse_overrides  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS as VARIANTS  # noqa: E402
 from ddpgwb_jax.names import POLICY_FILE  # noqa: E402
-from ddpgwb_jax.names import TASK_NAMES as TASKS  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,8 +49,9 @@ class EvaluateConfig:
 def parse_args(argv: list[str]) -> EvaluateConfig:
     """Parses `key=value` arguments; raises ValueError with the valid choices."""
     cfg = parse_overrides(EvaluateConfig, argv)
-    if cfg.task != "all" and cfg.task not in TASKS:
-        raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASKS)}, all")
+    if cfg.task != "all" and cfg.task not in task_registry.TASKS:
+        raise ValueError(f"unknown task {cfg.task!r}; valid tasks: "
+                         f"{', '.join(task_registry.names())}, all")
     if cfg.policy != "all" and cfg.policy not in VARIANTS:
         if not Path(cfg.policy, "config.json").is_file():
             raise ValueError(f"unknown policy {cfg.policy!r}; valid policies: "
@@ -176,7 +177,7 @@ def _main(argv: list[str]) -> int:
     cfg = parse_args(argv)
     from ddpgwb_jax.distributed import card
 
-    tasks = list(TASKS) if cfg.task == "all" else [cfg.task]
+    tasks = list(task_registry.names()) if cfg.task == "all" else [cfg.task]
     trained = cfg.policy not in (*VARIANTS, "all")  # a run directory
     if trained:  # the run's files and policy_seed, before the table's first line
         from ddpgwb_jax.policies import run_config

@@ -1,6 +1,8 @@
 """Registered names, importable without jax or MuJoCo (CLIs validate arguments before any work)."""
 
-TASK_NAMES = ("stacking", "block_cup", "cup_cup")
+from ddpgwb_jax.tasks import TASKS as _TASKS
+
+TASK_NAMES = tuple(_TASKS)  # the tasks registered in `ddpgwb_jax.tasks` at import
 CONTROLLER_VARIANTS = ("default", "base0", "base1", "precise")
 
 POLICY_FILE = "policy.msgpack"  # a finished run's best actors, next to its config.json

@@ -16,8 +16,9 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from ddpgwb_jax import tasks  # noqa: E402
 from ddpgwb_jax.cli import HELP_WORDS, guarded, parse_overrides  # noqa: E402
-from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES  # noqa: E402
+from ddpgwb_jax.names import CONTROLLER_VARIANTS  # noqa: E402
 from ddpgwb_jax.obs_layout import OBJ0_POS, OBJ1_POS  # noqa: E402
 
 
@@ -35,8 +36,7 @@ class RolloutConfig:
 def parse_args(argv: list[str]) -> RolloutConfig:
     """Parses `key=value` arguments against RolloutConfig; raises ValueError naming valid ones."""
     cfg = parse_overrides(RolloutConfig, argv)
-    if cfg.task not in TASK_NAMES:
-        raise ValueError(f"unknown task {cfg.task!r}; valid tasks: {', '.join(TASK_NAMES)}")
+    tasks.check(cfg.task)
     if cfg.policy not in (*CONTROLLER_VARIANTS, "random"):
         valid = ", ".join((*CONTROLLER_VARIANTS, "random"))
         raise ValueError(f"unknown policy {cfg.policy!r}; valid policies: {valid}")

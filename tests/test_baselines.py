@@ -165,7 +165,7 @@ def test_her_agent_updates_on_relabelled_batches(key):
     from ddpgwb_jax.agent import her
 
     replay, capacity = _her_buffer()
-    sample = her.make_her_sampler(capacity, 64, 2, 6, her.GOAL_OFFSET["stacking"])
+    sample = her.make_her_sampler(capacity, 64, 2, 6, her.goal_offset("stacking"))
     agent = make_agent(AgentConfig(hidden=16), 20, 5, [lambda o: jnp.zeros(5)], algo="her",
                        task="stacking")
     state = agent.init(key)

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from ddpgwb_jax.envs import OBS_DIM, TASKS, EnvConfig, make_env, tasks
+from ddpgwb_jax.envs import OBS_DIM, TASKS, EnvConfig, make_env
+from ddpgwb_jax.tasks import block_cup, common, cup_cup, stacking
 from tests.rollouts import BATCH, HORIZON, actions, env_and_fns, place_object0
 
 pytestmark = pytest.mark.slow  # MJX physics, rendering or compiles: minutes on a CPU
@@ -123,18 +124,18 @@ LEANING = _rot([0, 1, 0, 0.5])
 @pytest.mark.parametrize(
     "fn, pos0, pos1, mat1, expected",
     [
-        (tasks.stacking_success, [0.5, 0.0, 0.075], [0.505, 0.005, 0.025], UPRIGHT, True),
-        (tasks.stacking_success, [0.5, 0.0, 0.10], [0.5, 0.0, 0.025], UPRIGHT, False),  # held above
-        (tasks.stacking_success, [0.53, 0.0, 0.025], [0.5, 0.0, 0.025], UPRIGHT, False),  # beside
-        (tasks.block_cup_success, [0.6, 0.1, 0.031], [0.605, 0.1, 0.075], UPRIGHT, True),
-        (tasks.block_cup_success, [0.6, 0.1, 0.2], [0.6, 0.1, 0.075], UPRIGHT, False),  # above rim
-        (tasks.block_cup_success, [0.6, 0.1, 0.031], [0.6, 0.1, 0.075], LEANING, False),
-        (tasks.cup_cup_success, [0.5, 0.0, 0.081], [0.502, 0.0, 0.075], UPRIGHT, True),
-        (tasks.cup_cup_success, [0.5, 0.0, 0.17], [0.5, 0.0, 0.075], UPRIGHT, False),
-        (tasks.cup_tipped, [0.5, 0.0, 0.025], [0.6, 0.0, 0.034], ON_SIDE, True),
-        (tasks.cup_tipped, [0.5, 0.0, 0.025], [0.6, 0.0, 0.075], LEANING, False),
-        (tasks.either_cup_tipped, [0.5, 0.0, 0.075], [0.6, 0.0, 0.034], ON_SIDE, True),
-        (tasks.never, [0.5, 0.0, 0.025], [0.6, 0.0, 0.025], ON_SIDE, False),
+        (stacking.success, [0.5, 0.0, 0.075], [0.505, 0.005, 0.025], UPRIGHT, True),
+        (stacking.success, [0.5, 0.0, 0.10], [0.5, 0.0, 0.025], UPRIGHT, False),  # held above
+        (stacking.success, [0.53, 0.0, 0.025], [0.5, 0.0, 0.025], UPRIGHT, False),  # beside
+        (block_cup.success, [0.6, 0.1, 0.031], [0.605, 0.1, 0.075], UPRIGHT, True),
+        (block_cup.success, [0.6, 0.1, 0.2], [0.6, 0.1, 0.075], UPRIGHT, False),  # above rim
+        (block_cup.success, [0.6, 0.1, 0.031], [0.6, 0.1, 0.075], LEANING, False),
+        (cup_cup.success, [0.5, 0.0, 0.081], [0.502, 0.0, 0.075], UPRIGHT, True),
+        (cup_cup.success, [0.5, 0.0, 0.17], [0.5, 0.0, 0.075], UPRIGHT, False),
+        (common.cup_tipped, [0.5, 0.0, 0.025], [0.6, 0.0, 0.034], ON_SIDE, True),
+        (common.cup_tipped, [0.5, 0.0, 0.025], [0.6, 0.0, 0.075], LEANING, False),
+        (common.either_cup_tipped, [0.5, 0.0, 0.075], [0.6, 0.0, 0.034], ON_SIDE, True),
+        (common.never, [0.5, 0.0, 0.025], [0.6, 0.0, 0.025], ON_SIDE, False),
     ],
 )
 def test_predicates_on_placed_states(fn, pos0, pos1, mat1, expected):

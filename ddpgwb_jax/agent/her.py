@@ -17,6 +17,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
+from ddpgwb_jax import tasks
 from ddpgwb_jax.agent.core import (
     Agent,
     AgentSpec,
@@ -34,9 +35,12 @@ from ddpgwb_jax.types import Transition
 
 ACHIEVED = OBJ0_POS  # the achieved goal: object 0's position
 TARGET = OBJ1_POS  # the goal is object 1's position plus the task's offset
-GOAL_OFFSET = {"stacking": (0.0, 0.0, 0.05), "block_cup": (0.0, 0.0, -0.035),
-               "cup_cup": (0.0, 0.0, 0.015)}
 GOAL_TOLERANCE = 0.02
+
+
+def goal_offset(task: str) -> tuple[float, float, float]:
+    """Where object 0 should end up, from object 1's centre (the task's `her_goal`)."""
+    return tasks.load(task).her_goal
 
 
 def desired_goal(obs: jax.Array, offset) -> jax.Array:
@@ -103,7 +107,7 @@ def make_agent(cfg: AgentConfig, spec: AgentSpec) -> Agent:
     The networks see the observation with the task's goal appended (scaled like object 0's
     position); `act` and `explore` append the desired goal themselves.
     """
-    offset = GOAL_OFFSET[spec.task]
+    offset = goal_offset(spec.task)
     nets = make_nets(cfg, spec, appended=ACHIEVED)
 
     def policy_input(obs):
@@ -121,7 +125,7 @@ def make_batches(cfg: TrainConfig, env, controllers, buffer: Buffer) -> Batches:
     """No data of its own; batches relabelled by `make_her_sampler`."""
     del env, controllers, buffer
     sample = make_her_sampler(cfg.buffer_capacity, cfg.agent.batch_size, cfg.num_envs,
-                              cfg.episode_length, GOAL_OFFSET[cfg.task])
+                              cfg.episode_length, goal_offset(cfg.task))
     return Batches(init=lambda key, template: None,
                    sample=lambda replay, data, key, key_data: (sample(replay, key), None))
 

@@ -21,6 +21,7 @@ from typing import Callable
 
 import jax
 
+from ddpgwb_jax import tasks
 from ddpgwb_jax.controllers.core import TemplateParams, template_action, wrap_quarter_turn
 from ddpgwb_jax.controllers.reference import ReferenceParams, reference_action
 from ddpgwb_jax.envs.iiwa import REF_HAND_XY_OFFSET, ref_height
@@ -32,16 +33,15 @@ __all__ = ["make_controller", "controller_params", "controller_law", "CONTROLLER
 
 VARIANTS = CONTROLLER_VARIANTS
 
-# The reference's hand heights above object 0 while reaching (z1) and object 0's carry height
-# (z3), per task (SPEC §2). z1 is a hand height, mapped into ours; z3 is an object height.
-_REF_Z1_Z3 = {"stacking": (0.24, 0.10), "block_cup": (0.24, 0.25), "cup_cup": (0.28, 0.35)}
 # Base 0 / Base 1 on cup-cup: hand 0.3 above object 0 to grasp, carry at 0.35, reopen below a
 # hand height of 0.45 (SPEC §2).
 _ENSEMBLE_Z1, _ENSEMBLE_Z3, _ENSEMBLE_REOPEN = 0.30, 0.35, 0.45
 
 
 def _reference(task: str, variant: str) -> ReferenceParams:
-    z1, z3 = _REF_Z1_Z3[task]
+    # the reference's hand height above object 0 while reaching (z1, a reference hand height,
+    # mapped into ours) and object 0's carry height (z3), per task (SPEC §2)
+    z1, z3 = tasks.load(task).reference_heights
     default = ReferenceParams(reach_dz=ref_height(z1), carry_z=z3)
     if variant == "default":
         return default
@@ -56,20 +56,16 @@ def _reference(task: str, variant: str) -> ReferenceParams:
     return pair._replace(align_first=1.0, lift_first=1.0)  # base1
 
 
-# The gated template controllers this project used before the reference's law: per task the
-# grasp point above the object centre, hover, carry height and release height.
-_PRECISE = {
-    "stacking": TemplateParams(grasp_dz=0.0, hover_dz=0.10, carry_z=0.10, release_dz=0.055),
-    "block_cup": TemplateParams(grasp_dz=0.0, hover_dz=0.10, carry_z=0.25, release_dz=0.115,
-                                place_tol=0.01, release_tol=0.005),
-    "cup_cup": TemplateParams(grasp_dz=0.0, hover_dz=0.08, carry_z=0.33, release_dz=0.16,
-                              rest_z=0.075, place_tol=0.01, release_tol=0.003),
-}
+def _variants(task: str) -> dict[str, ReferenceParams | TemplateParams]:
+    # precise: the gated template controller this project used before the reference's law,
+    # with the task's grasp point, hover, carry and release heights
+    return {v: (TemplateParams(**tasks.load(task).precise) if v == "precise"
+                else _reference(task, v)) for v in VARIANTS}
 
+
+# Every registered task's controllers at import (`controller_params` builds later ones too)
 CONTROLLERS: dict[str, dict[str, ReferenceParams | TemplateParams]] = {
-    task: {v: (_PRECISE[task] if v == "precise" else _reference(task, v)) for v in VARIANTS}
-    for task in _REF_Z1_Z3
-}
+    task: _variants(task) for task in tasks.names()}
 
 
 def controller_law(params: ReferenceParams | TemplateParams) -> Callable:
@@ -87,11 +83,12 @@ def controller_params(task: str, variant: str = "default") -> ReferenceParams | 
     Raises:
       ValueError: for an unknown task or variant, naming the valid ones.
     """
-    if task not in CONTROLLERS:
-        raise ValueError(f"unknown task {task!r}; valid tasks: {', '.join(CONTROLLERS)}")
+    tasks.check(task)
     if variant not in VARIANTS:
         raise ValueError(
             f"unknown controller {variant!r}; valid controllers: {', '.join(VARIANTS)}")
+    if task not in CONTROLLERS:
+        CONTROLLERS[task] = _variants(task)
     return CONTROLLERS[task][variant]
 
 

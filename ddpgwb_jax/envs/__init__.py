@@ -1,24 +1,20 @@
-"""Task registry and environment factory."""
+"""Environment factory over the registered tasks (`ddpgwb_jax.tasks`)."""
 
-from ddpgwb_jax.envs import tasks
+from ddpgwb_jax import tasks
 from ddpgwb_jax.envs.core import ACT_DIM, OBS_DIM, Env, EnvConfig, EnvState, TaskSpec
-from ddpgwb_jax.names import TASK_NAMES
 
 __all__ = ["TASKS", "make_env", "Env", "EnvConfig", "EnvState", "TaskSpec", "OBS_DIM", "ACT_DIM"]
 
-TASKS: dict[str, TaskSpec] = {
-    "stacking": tasks.STACKING,
-    "block_cup": tasks.BLOCK_CUP,
-    "cup_cup": tasks.CUP_CUP,
-}
-assert tuple(TASKS) == TASK_NAMES
+
+# The env part of each task registered at import (`make_env` also builds those registered later)
+TASKS: dict[str, TaskSpec] = {name: tasks.load(name).env for name in tasks.names()}
 
 
 def make_env(name: str, config: EnvConfig | None = None) -> Env:
     """Builds the env of a named task.
 
     Args:
-      name: one of `TASKS` (stacking, block_cup, cup_cup).
+      name: a registered task (stacking, block_cup, cup_cup).
       config: env settings; defaults to `EnvConfig()`.
 
     Returns:
@@ -27,6 +23,4 @@ def make_env(name: str, config: EnvConfig | None = None) -> Env:
     Raises:
       ValueError: for an unknown task name, naming the valid ones.
     """
-    if name not in TASKS:
-        raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(TASKS)}")
-    return Env(name, TASKS[name], config)
+    return Env(name, tasks.load(name).env, config)
