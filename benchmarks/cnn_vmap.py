@@ -13,7 +13,6 @@ forward pass and per gradient (with respect to the kernels), best of 5 after a c
 """
 
 import argparse
-import datetime
 import json
 import sys
 import time
@@ -28,8 +27,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 from jax import lax  # noqa: E402
 
+from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.agent.networks import _conv, conv3x3, spatial_softmax  # noqa: E402
-from ddpgwb_jax.distributed import card  # noqa: E402
 
 
 def _patches(x, k, first):
@@ -110,8 +109,7 @@ def main() -> None:
                 print(f"| {seeds} | {dtype} | {impl} | {row['forward_ms']} | "
                       f"{row['gradient_ms']} |", flush=True)
     if args.out:
-        doc = {"card": card(), "date": datetime.date.today().isoformat(),
-               "command": "python benchmarks/cnn_vmap.py " + " ".join(sys.argv[1:]), "rows": rows}
+        doc = {**provenance.stamp(), "rows": rows}
         Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
         print(f"wrote {args.out}")
 

@@ -14,7 +14,6 @@ import datetime
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -29,6 +28,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from mujoco import rollout as mj_rollout  # noqa: E402
 
+from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import TASKS, make_env  # noqa: E402
 
@@ -149,9 +149,7 @@ def meta(command: str) -> dict:
         "command": command,
         "host": platform.node(),
         "cpu_count": os.cpu_count(),
-        "git": subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
-        ).stdout.strip(),
+        "git_revision": provenance.git_revision(),
     }
 
 

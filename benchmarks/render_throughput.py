@@ -6,7 +6,6 @@ Random actions, compile excluded, best of two timed runs; the same card runs bot
 """
 
 import argparse
-import datetime
 import json
 import sys
 from pathlib import Path
@@ -19,7 +18,7 @@ _xla.configure()
 
 from env_throughput import mjx_steps_per_s  # noqa: E402
 
-from ddpgwb_jax.distributed import card  # noqa: E402
+from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.render import make_renderer  # noqa: E402
 
@@ -50,10 +49,7 @@ def main() -> None:
             print(f"| {task} | {n} | {state:,.0f} | {rendered:,.0f} | {rendered / state:.1%} |",
                   flush=True)
     if args.out:
-        doc = {"card": card(),
-               "date": datetime.date.today().isoformat(),
-               "command": "python benchmarks/render_throughput.py " + " ".join(sys.argv[1:]),
-               "views": 2, "size": args.size, "rows": rows}
+        doc = {**provenance.stamp(), "views": 2, "size": args.size, "rows": rows}
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
 

@@ -12,9 +12,7 @@ penetration of any contact. Writes results/stress.json (card, date, command, git
 """
 
 import argparse
-import datetime
 import json
-import shlex
 import sys
 from pathlib import Path
 
@@ -27,10 +25,9 @@ _xla.configure()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-from common import git_revision  # noqa: E402
 
+from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
-from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.names import TASK_NAMES  # noqa: E402
 
@@ -133,9 +130,7 @@ def main() -> int:
                   f"{row['nonfinite']} | {row['unstable']} | {row['through_table']} | "
                   f"{row['beyond_2m']} | {row['lowest_object_z']:.4f} | "
                   f"{1000 * row['worst_penetration']:.1f} |", flush=True)
-    doc = {"card": card(), "date": datetime.date.today().isoformat(),
-           "command": "python benchmarks/stress.py " + shlex.join(sys.argv[1:]),
-           "git_revision": git_revision(), "rows": rows}
+    doc = {**provenance.stamp(), "rows": rows}
     Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0

@@ -17,12 +17,13 @@ from ddpgwb_jax import _xla
 _xla.configure()
 
 import dataclasses  # noqa: E402
-import datetime  # noqa: E402
 import json  # noqa: E402
+import shlex  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax import tasks as task_registry  # noqa: E402
 from ddpgwb_jax.cli import HELP_WORDS, guarded, parse_overrides  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS as VARIANTS  # noqa: E402
@@ -201,9 +202,8 @@ def _main(argv: list[str]) -> int:
                   f"{r['mean_steps']:.1f} | {r['misbehaviour_rate']:.2%} | {r['wall_s']} |",
                   flush=True)
     if cfg.out:
-        doc = {"card": card(),
-               "date": datetime.date.today().isoformat(),
-               "command": "python -m ddpgwb_jax.evaluate " + " ".join(argv), "tasks": results}
+        doc = {**provenance.stamp("python -m ddpgwb_jax.evaluate " + shlex.join(argv)),
+               "tasks": results}
         Path(cfg.out).write_text(json.dumps(doc, indent=2) + "\n")
         print(f"wrote {cfg.out}")
     if cfg.video:

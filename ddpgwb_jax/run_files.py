@@ -3,7 +3,6 @@
 Written by `ddpgwb_jax.runner` on process 0 only; nothing here runs inside jit.
 """
 
-import datetime
 import json
 import os
 import sys
@@ -11,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ddpgwb_jax import distributed
+from ddpgwb_jax import distributed, provenance
 from ddpgwb_jax.config import TrainConfig
 from ddpgwb_jax.training import PeriodRecord
 
@@ -81,9 +80,7 @@ def summary(cfg: TrainConfig, test: dict, timings: dict, wall: float, command: s
             "wall_s": round(wall, 1),  # seeds run together in one program
         })
     doc = {
-        "card": distributed.card(),
-        "date": datetime.date.today().isoformat(),
-        "command": command,
+        **provenance.stamp(command),
         "task": cfg.task,
         "algo": cfg.algo,
         "env_steps_per_seed": evals_done * cfg.steps_per_eval,

@@ -20,7 +20,6 @@ run's task, noise-free unless `--noise` says otherwise): where a learned policy 
 """
 
 import argparse
-import datetime
 import json
 import shlex
 import sys
@@ -36,11 +35,10 @@ _xla.configure()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from common import git_revision  # noqa: E402
 
+from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.controllers import controller_law, controller_params  # noqa: E402
 from ddpgwb_jax.controllers.core import FORCE, OBJ0_POS, OBJ1_POS  # noqa: E402
-from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
 from ddpgwb_jax.evaluation import chunk_size  # noqa: E402
@@ -122,9 +120,8 @@ def classify(out: Outcome) -> dict:
 
 
 def _provenance(args_list: list[str]) -> dict:
-    return {"card": card(), "date": datetime.date.today().isoformat(),
-            "command": "python experiments/base_controllers.py " + shlex.join(args_list),
-            "git_revision": git_revision()}
+    return provenance.stamp(shlex.join(["python", "experiments/base_controllers.py",
+                                        *args_list]))
 
 
 def profile_run(args, parser) -> int:

@@ -19,9 +19,7 @@ every row and variant then uses its numbers.
 """
 
 import argparse
-import datetime
 import json
-import shlex
 import sys
 from pathlib import Path
 
@@ -34,8 +32,8 @@ _xla.configure()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
+from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.controllers import controller_law, controller_params  # noqa: E402
-from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
 from ddpgwb_jax.evaluation import evaluate, summarize  # noqa: E402
@@ -150,9 +148,8 @@ def main() -> int:
         for length in lengths:
             for sigma in [0.0, *sigmas]:
                 row("gaussian noise", length, sigma=sigma, variant=variant)
-    doc = {"card": card(), "date": datetime.date.today().isoformat(),
-           "command": "python experiments/base_robustness.py " + shlex.join(sys.argv[1:]),
-           "task": args.task, "controller": args.controller, "episodes": args.episodes,
+    doc = {**provenance.stamp(), "task": args.task, "controller": args.controller,
+           "episodes": args.episodes,
            "rows": rows}
     suffix = "" if args.controller == "default" else f"_{args.controller}"
     out = (Path(args.out) if args.out

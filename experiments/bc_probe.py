@@ -13,9 +13,7 @@ Writes results/bc_probe_<task>.json and prints a table of test success per round
 """
 
 import argparse
-import datetime
 import json
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -31,9 +29,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
 
+from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.agent.networks import Actor  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
-from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.evaluation import evaluate  # noqa: E402
 
@@ -148,10 +146,8 @@ def main() -> int:
     out = Path(args.out) if args.out else ROOT / "results" / f"bc_probe_{args.task}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
-        "task": args.task, "card": card(),
-        "date": datetime.date.today().isoformat(),
-        "command": "python experiments/bc_probe.py " + shlex.join(sys.argv[1:]),
-        "episodes": n, "steps_per_round": args.steps, "mix": args.mix, "noise": args.noise,
+        **provenance.stamp(), "task": args.task, "episodes": n, "steps_per_round": args.steps,
+        "mix": args.mix, "noise": args.noise,
         "rows": rows}, indent=1) + "\n")
     print("\n| input | " + " | ".join(f"round {r}" for r in range(args.rounds + 1)) + " |")
     print("|---|" + "---|" * (args.rounds + 1))

@@ -13,11 +13,8 @@ shorter GPU sessions:
 """
 
 import dataclasses
-import datetime
 import json
-import os
 import shutil
-import subprocess
 import time
 from pathlib import Path
 from typing import Callable
@@ -99,20 +96,10 @@ EXPERIMENTS: dict[str, Callable] = {"table1": table1, "learning_curves": table1,
 
 
 def git_revision() -> str:
-    """The tree's git revision, `$DDPGWB_GIT_REVISION` first.
+    """The tree's git revision, `$DDPGWB_GIT_REVISION` first (see `ddpgwb_jax.provenance`)."""
+    from ddpgwb_jax import provenance
 
-    A copy of the tree shipped to another machine may carry no git metadata, or another commit's.
-    """
-    if os.environ.get("DDPGWB_GIT_REVISION"):
-        return os.environ["DDPGWB_GIT_REVISION"]
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
-                             text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return rev + ("-dirty" if dirty else "")
+    return provenance.git_revision()
 
 
 def _write(path: Path, doc: dict) -> None:
@@ -200,7 +187,7 @@ def write_seed_results(cell: Cell, run_dir: Path, cfg: dict, summary: dict, comm
     """Splits a finished run's summary and metrics into the cell's per-seed result files."""
     rows = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines() if ln]
     meta = {"experiment": cell.experiment, "task": cell.task, "method": cell.method,
-            "git": git, "card": summary["card"], "date": summary["date"],
+            "git_revision": git, "card": summary["card"], "date": summary["date"],
             "command": command, "run_dir": str(run_dir.relative_to(ROOT))
             if run_dir.is_relative_to(ROOT) else str(run_dir),
             "wall_s": summary["wall_s"], "seeds_in_run": len(summary["seeds"]),
@@ -261,7 +248,6 @@ def _write_base(cell: Cell, res: dict, episodes: int, meta: dict) -> None:
 
 def run_base(cell: Cell, episodes: int = 1000) -> None:
     """Evaluates a base controller (a cell of one 'seed': the evaluation seed 0)."""
-    from ddpgwb_jax.distributed import card
     from ddpgwb_jax.evaluate import EvaluateConfig, evaluate_controllers
 
     cfg = EvaluateConfig(task=cell.task, policy=cell.controller, episodes=episodes, seed=0,
@@ -270,10 +256,9 @@ def run_base(cell: Cell, episodes: int = 1000) -> None:
     command = (f"python -m ddpgwb_jax.evaluate task={cell.task} policy={cell.controller} "
                f"episodes={episodes} seed=0 episode_length={cell.episode_length} "
                f"ensemble_length={cell.episode_length}")
-    _write_base(cell, res, episodes, {"git": git_revision(),
-                                      "card": card(),
-                                      "date": datetime.date.today().isoformat(),
-                                      "command": command})
+    from ddpgwb_jax import provenance
+
+    _write_base(cell, res, episodes, provenance.stamp(command))
 
 
 def import_evaluation(cell: Cell, path: Path, episodes: int = 1000) -> None:
@@ -289,8 +274,9 @@ def import_evaluation(cell: Cell, path: Path, episodes: int = 1000) -> None:
     if res["episodes"] != episodes or res["episode_length"] != cell.episode_length:
         raise ValueError(f"{path}: {res['episodes']} episodes of {res['episode_length']} steps, "
                          f"the cell needs {episodes} of {cell.episode_length}")
-    _write_base(cell, res, episodes, {"git": "unknown (imported evaluation)", "card": doc["card"],
-                                      "date": doc["date"], "command": doc["command"]})
+    _write_base(cell, res, episodes, {
+        "card": doc["card"], "date": doc["date"], "command": doc["command"],
+        "git_revision": doc.get("git_revision", "unknown (imported evaluation)")})
 
 
 def cells_of(names: list[str], tasks) -> list[Cell]:

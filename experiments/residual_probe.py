@@ -12,9 +12,7 @@ env steps: it reads the states from the buffer.
 """
 
 import argparse
-import datetime
 import json
-import shlex
 import sys
 from pathlib import Path
 
@@ -28,9 +26,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ddpgwb_jax import checkpoint  # noqa: E402
+from ddpgwb_jax import checkpoint, provenance  # noqa: E402
 from ddpgwb_jax.config import from_dict  # noqa: E402
-from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.runner import CHECKPOINT  # noqa: E402
 from ddpgwb_jax.training import make_env_and_controllers, make_train, seed_keys  # noqa: E402
 
@@ -94,9 +91,7 @@ def main() -> int:
     for a, s in stats["axes"].items():
         print(f"| {a} | {s['mean']:+.4f} | {s['mean_abs']:.4f} | "
               f"{100 * s['share_above_0.05']:.1f}% | {100 * s['share_above_0.5']:.1f}% |")
-    doc = {"card": card(), "date": datetime.date.today().isoformat(),
-           "command": "python experiments/residual_probe.py " + shlex.join(sys.argv[1:]),
-           "config": cfg, **stats}
+    doc = {**provenance.stamp(), "config": cfg, **stats}
     out = Path(args.out) if args.out else ROOT / "results" / "residual_probe.json"
     out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out}")

@@ -151,7 +151,7 @@ def test_runner_skips_done_seeds_and_resumes(tmp_path, monkeypatch, capsys):
     doc = json.loads(cell.result(1).read_text())
     assert doc["seed"] == 1 and doc["config"]["seed"] == 0 and doc["seeds_in_run"] == 3
     assert [r["eval"] for r in doc["curve"]] == [1, 2]  # both evaluations, this seed's rows
-    assert 0.0 <= doc["test"]["test_success"] <= 1.0 and doc["git"]
+    assert 0.0 <= doc["test"]["test_success"] <= 1.0 and doc["git_revision"]
     assert not (cell.folder / "runs" / "s0x3" / "checkpoint.msgpack").exists()
     assert (cell.folder / "runs" / "s0x3" / "policy.msgpack").is_file()
     assert common.run_cells([cell], extra=TINY, **kw) == 0  # nothing left to do
@@ -223,7 +223,9 @@ def test_git_revision_of_a_tree_without_git_comes_from_the_environment(monkeypat
     def no_git(*args, **kwargs):
         raise OSError("no git here")
 
-    monkeypatch.setattr(common.subprocess, "run", no_git)
+    from ddpgwb_jax import provenance
+
+    monkeypatch.setattr(provenance.subprocess, "run", no_git)
     monkeypatch.delenv("DDPGWB_GIT_REVISION", raising=False)
     assert common.git_revision() == "unknown"
     monkeypatch.setenv("DDPGWB_GIT_REVISION", "abc123")
