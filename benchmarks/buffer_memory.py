@@ -6,7 +6,7 @@ episodes' last frames and the state transition), for the paper's image run (a bu
 seed, 100-step episodes). "Largest buffer" is how many transitions of one seed fit in 80 GB
 (10^9 bytes) of card memory, ignoring the networks and the envs (small beside it).
 
-  python benchmarks/buffer_memory.py --out results/buffer_memory.json
+  python benchmarks/buffer_memory.py --out results/benchmarks/buffer_memory.json
 """
 
 import argparse

@@ -1,6 +1,6 @@
 """Time of the image actor's CNN gradient with seeds vmapped: XLA's grouped convolution vs a loop.
 
-  python benchmarks/cnn_vmap.py --seeds 1,5 --out results/cnn_vmap.json
+  python benchmarks/cnn_vmap.py --seeds 1,5 --out results/benchmarks/cnn_vmap.json
 
 The CNN of SPEC §3 (3 conv layers 3x3, 8 channels, ReLU, spatial softmax) on a batch of 256
 transitions x 2 views of 128 x 128, with one set of kernels per seed. `grouped`: the plain

@@ -6,8 +6,9 @@
 The programs are the runner's (`ddpgwb_jax.runner.programs`: a period and a batch of test
 episodes), lowered and compiled one after the other with the persistent compile cache off, so
 every figure is a cold compile.
-Extra `key=value` arguments are training overrides. Appends a row to results/compile_time.json
-(the git revision, or `$DDPGWB_REVISION` where the tree has no git).
+Extra `key=value` arguments are training overrides. Appends a row to
+results/benchmarks/compile_time.json (the git revision, or `$DDPGWB_REVISION` where the tree has
+no git).
 """
 
 import argparse
@@ -40,7 +41,7 @@ def main() -> None:
     parser.add_argument("--task", default="stacking")
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--programs", default="learn,score", help="which of learn, score")
-    parser.add_argument("--out", default=str(ROOT / "results" / "compile_time.json"))
+    parser.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "compile_time.json"))
     args, overrides = parser.parse_known_args()
     wanted = args.programs.split(",")
     if any(p not in ("learn", "score") for p in wanted):

@@ -5,8 +5,8 @@ One env step is a full 0.06 s control period: 3 x (target update, IK solve, 2 ph
   python benchmarks/env_throughput.py --part gpu   # MJX at 1..16384 envs + MuJoCo C on all cores
   python benchmarks/env_throughput.py --part cpu   # MuJoCo C on one core + PyBullet KUKA, one core
 
-The GPU part writes results/env_throughput.json, the CPU part results/env_throughput_cpu.json;
-both print a markdown table.
+The GPU part writes results/benchmarks/env_throughput.json, the CPU part
+results/benchmarks/env_throughput_cpu.json; both print a markdown table.
 """
 
 import argparse
@@ -176,7 +176,7 @@ def main() -> None:
             out["tasks"][task] = {"mjx": row, "mujoco_c_all_cores": c_all}
             print(f"| {task} | " + " | ".join(f"{v:,.0f}" for v in row.values())
                   + f" | {c_all:,.0f} |", flush=True)
-        path = ROOT / "results" / "env_throughput.json"
+        path = ROOT / "results" / "benchmarks" / "env_throughput.json"
     else:
         out = {"card": "CPU", "cpu": platform.processor() or platform.machine(),
                **meta(command), "tasks": {}}
@@ -186,7 +186,7 @@ def main() -> None:
         out["pybullet_kuka_two_cubes_one_core"] = pybullet_kuka_steps_per_s()
         rate = out["pybullet_kuka_two_cubes_one_core"]
         print(f"| PyBullet KUKA + 2 cubes | 1 core | {rate:,.0f} |")
-        path = ROOT / "results" / "env_throughput_cpu.json"
+        path = ROOT / "results" / "benchmarks" / "env_throughput_cpu.json"
     if path.exists():  # runs per task accumulate in one file when the card is the same
         old = json.loads(path.read_text())
         if old.get("card") == out["card"]:

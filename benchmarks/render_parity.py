@@ -6,7 +6,7 @@ MuJoCo's mask comes from its segmentation rendering at the same resolution. Need
 context (EGL; set MUJOCO_GL=egl, the default here).
 
   python benchmarks/render_parity.py --tasks stacking,block_cup,cup_cup --episodes 2 \
-      --out results/render_parity.json
+      --out results/benchmarks/render_parity.json
 """
 
 import argparse

@@ -2,7 +2,8 @@
 
 Random actions, compile excluded, best of two timed runs; the same card runs both columns.
 
-  python benchmarks/render_throughput.py --num-envs 64,256,1024 --out results/render_throughput.json
+  python benchmarks/render_throughput.py --num-envs 64,256,1024 \
+      --out results/benchmarks/render_throughput.json
 """
 
 import argparse

@@ -8,7 +8,8 @@ with N(0, 0.1) noise, as DDPGwB explores), `--envs` envs run `--steps` steps, ea
 when its episode ends. Reported per task and mode: env steps, NaN/Inf in the physics state or
 the observation, steps the env flagged unstable, objects through the table (centre below the
 table top) or farther than 2 m from the robot base, the lowest object centre, and the worst
-penetration of any contact. Writes results/stress.json (card, date, command, git revision).
+penetration of any contact. Writes results/benchmarks/stress.json (card, date, command, git
+revision).
 """
 
 import argparse
@@ -99,7 +100,7 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=250)
     p.add_argument("--repeats", type=int, default=1, help="runs of --envs x --steps per cell")
     p.add_argument("--tasks", default=",".join(TASK_NAMES))
-    p.add_argument("--out", default=str(ROOT / "results" / "stress.json"))
+    p.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "stress.json"))
     args = p.parse_args()
     tasks = args.tasks.split(",")
     bad = [t for t in tasks if t not in TASK_NAMES]

@@ -16,7 +16,7 @@ Polyak) in `lax.scan`, vmapped over seeds. Split: one evaluation period of the d
 preset, timed as its three parts: collecting (env steps + Mixed Q-control), updating, and the
 100-episode evaluation (`--set` adds training overrides, e.g. an image run's), and the whole
 run's time those parts add up to. Compile time is excluded from every rate and reported on its own.
-Writes results/train_speed.json (merged per card) and prints markdown tables.
+Writes results/benchmarks/train_speed.json (merged per card) and prints markdown tables.
 """
 
 import argparse
@@ -237,7 +237,7 @@ def main() -> None:
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                         help="training overrides of the timed run (--split, e.g. obs=image) "
                              "or of the timed agent (e.g. agent.flat_opt=true)")
-    parser.add_argument("--out", default=str(ROOT / "results" / "train_speed.json"))
+    parser.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "train_speed.json"))
     args = parser.parse_args()
     for p in args.precision.split(","):
         if p not in PRECISIONS:

@@ -130,7 +130,8 @@ _PRESETS = {
     "fast": {},
     # A GPU's preset: 200 envs per seed, stepped once before each phase of 200 updates (the same
     # update-to-data ratio and 3,000-step periods); on an H100, in one 5-seed stacking run each,
-    # it tested 1.3 points above `fast` in half the training time (results/ddpgwb_stacking_ne200/).
+    # it tested 1.3 points above `fast` in half the training time
+    # (results/runs/ddpgwb_stacking_ne200/).
     # A CPU stalls on batches this wide.
     "wide": {"num_envs": 200, "collect_steps": 1},
     # SPEC §3: one env; after every 100 steps (one episode's worth) as many gradient steps.

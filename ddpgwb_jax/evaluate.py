@@ -9,7 +9,8 @@ With `out=` the figures are written as JSON with the card, date and command; wit
 `video=clip.gif` (or .mp4) `video_episodes` episodes are rendered, both views side by side:
 
   python -m ddpgwb_jax.evaluate task=stacking policy=default episodes=10 video=docs/base.gif
-  python -m ddpgwb_jax.evaluate policy=results/ddpgwb_stacking episodes=100 video=docs/ddpgwb.gif
+  python -m ddpgwb_jax.evaluate policy=results/runs/ddpgwb_stacking episodes=100 \
+      video=docs/ddpgwb.gif
 """
 
 from ddpgwb_jax import _xla

@@ -10,7 +10,7 @@ offset r along one action axis (x, y or z) added to every step's action, then cl
 residual policy that has settled on a steady correction does to the controller. (d) Gaussian
 noise of standard deviation sigma added to every step's action, then clipped: the executed
 action of Mixed Q-control while epsilon is near 1 (the paper's exploration noise is 0.1). Writes
-results/base_robustness_<task>[_<controller>].json and prints a table: success rate and mean
+results/probes/base_robustness_<task>[_<controller>].json and prints a table: success rate and mean
 steps of the successful episodes and misbehaviour rate (a cup tipped), for the step limit of the
 task (100) and a longer one. `--variants` repeats the noise rows for controllers whose template
 numbers differ from the task's default ones (e.g. `--variants 'release_tol=0.01;align_tol=0.02'`).
@@ -153,7 +153,7 @@ def main() -> int:
            "rows": rows}
     suffix = "" if args.controller == "default" else f"_{args.controller}"
     out = (Path(args.out) if args.out
-           else ROOT / "results" / f"base_robustness_{args.task}{suffix}.json")
+           else ROOT / "results" / "probes" / f"base_robustness_{args.task}{suffix}.json")
     out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out}")
     return 0

@@ -9,7 +9,7 @@ state relabelled by the base controller). After each round the noise-free actor 
 three inputs: the raw 20-D state (the paper's), the state scaled by the env's centre and spread
 (`agent.obs_norm`), and that plus the env's offset features (`agent.rel_features`). All three
 share one network shape (unused inputs are zero) and the same data schedule and keys.
-Writes results/bc_probe_<task>.json and prints a table of test success per round.
+Writes results/probes/bc_probe_<task>.json and prints a table of test success per round.
 """
 
 import argparse
@@ -143,7 +143,7 @@ def main() -> int:
                 o, lv = collect(params, which, args.mix, jax.random.key(100 + r))
                 data = np.concatenate([data, np.asarray(o)[np.asarray(lv)]])
 
-    out = Path(args.out) if args.out else ROOT / "results" / f"bc_probe_{args.task}.json"
+    out = Path(args.out) if args.out else ROOT / "results" / "probes" / f"bc_probe_{args.task}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
         **provenance.stamp(), "task": args.task, "episodes": n, "steps_per_round": args.steps,

@@ -1,7 +1,7 @@
 """The README's pictures: both camera views of each task, and episode clips of its policies.
 
   python experiments/media.py                                  # views + base-controller clips
-  python experiments/media.py --policy results/ddpgwb_stacking  # also a trained run's clip
+  python experiments/media.py --policy results/runs/ddpgwb_stacking  # also a trained run's clip
 
 Writes docs/views_<task>.png (left | right view of a fresh episode, as the image policy sees it)
 and docs/<task>_<policy>.gif (one episode, views side by side).

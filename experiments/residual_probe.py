@@ -92,7 +92,7 @@ def main() -> int:
         print(f"| {a} | {s['mean']:+.4f} | {s['mean_abs']:.4f} | "
               f"{100 * s['share_above_0.05']:.1f}% | {100 * s['share_above_0.5']:.1f}% |")
     doc = {**provenance.stamp(), "config": cfg, **stats}
-    out = Path(args.out) if args.out else ROOT / "results" / "residual_probe.json"
+    out = Path(args.out) if args.out else ROOT / "results" / "probes" / "residual_probe.json"
     out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out}")
     return 0
