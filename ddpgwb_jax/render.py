@@ -163,6 +163,80 @@ def _local_normal(p: jax.Array, gtype: jax.Array, size: jax.Array) -> jax.Array:
 # ------------------------------------------------------------------------------------ renderer
 
 
+class _Scene(NamedTuple):
+    """What a renderer needs of a model, read once on the host (numpy arrays and numbers)."""
+
+    cams: list  # Camera per rendered view
+    groups: dict  # geom type -> ids of the visible geoms of that type
+    order: np.ndarray  # geom ids in the concatenated hit order
+    gtype: np.ndarray  # per entry of `order`: type, size, colour
+    gsize: np.ndarray
+    grgb: np.ndarray
+    ambient: float
+    head_diffuse: float
+    lights: list  # (light id, diffuse, directional) of the active lights
+    light_dir: np.ndarray  # [nlight, 3] fixed directions and positions
+    light_pos: np.ndarray
+
+
+def _check_fixed(model: mujoco.MjModel, cameras: tuple[str, ...], names: list[str]) -> None:
+    """Raises ValueError for an unknown camera, or a camera or light that moves with a body."""
+    unknown = [c for c in cameras if c not in names]
+    if unknown:
+        raise ValueError(f"unknown camera {unknown[0]!r}; the model has {names}")
+
+    def fixed(body_id, mode) -> bool:
+        """In the world body and in fixed mode: a camera or light that never moves."""
+        return body_id == 0 and int(mode) == int(mujoco.mjtCamLight.mjCAMLIGHT_FIXED)
+
+    moving = [c for c in cameras
+              if not fixed(model.cam_bodyid[names.index(c)], model.cam_mode[names.index(c)])]
+    if moving:
+        raise ValueError(f"camera {moving[0]!r} is not fixed in the world body")
+    # MJX data holds no light poses, so every light must be fixed too
+    moving = [i for i in range(model.nlight) if model.light_active[i]
+              and not fixed(model.light_bodyid[i], model.light_mode[i])]
+    if moving:
+        raise ValueError(f"light {model.light(moving[0]).name!r} is not fixed in the world "
+                         "body; the renderer supports fixed lights only")
+
+
+def _static_scene(model: mujoco.MjModel, cameras: tuple[str, ...], height: int,
+                  width: int) -> _Scene:
+    """The cameras' rays, the visible geoms by type and the fixed lights of a model."""
+    names = [model.camera(i).name for i in range(model.ncam)]
+    _check_fixed(model, cameras, names)
+    pose = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, pose)
+    mujoco.mj_camlight(model, pose)
+    cams = []
+    for c in cameras:
+        i = names.index(c)
+        rot = pose.cam_xmat[i].reshape(3, 3)
+        rays = camera_rays(float(model.cam_fovy[i]), height, width) @ rot.T
+        cams.append(Camera(pose.cam_xpos[i].astype(np.float32), rays.astype(np.float32)))
+    visible = [g for g in range(model.ngeom)
+               if model.geom_rgba[g, 3] > 0 and model.geom_group[g] in VISIBLE_GROUPS
+               and int(model.geom_type[g]) in SUPPORTED]
+    groups = {t: np.array([g for g in visible if int(model.geom_type[g]) == t], np.int32)
+              for t in SUPPORTED}
+    groups = {t: ids for t, ids in groups.items() if ids.size}
+    order = np.concatenate(list(groups.values()))
+    head = model.vis.headlight
+    ambient = float(np.asarray(head.ambient).mean()) * float(bool(head.active)) + float(
+        model.light_ambient.mean(axis=-1).sum() if model.nlight else 0.0)
+    head_diffuse = float(np.asarray(head.diffuse).mean()) * float(bool(head.active))
+    # directional lights shine along their (fixed) direction, the others from their position
+    lights = [(i, float(model.light_diffuse[i].mean()),
+               int(model.light_type[i]) == int(mujoco.mjtLightType.mjLIGHT_DIRECTIONAL))
+              for i in range(model.nlight) if model.light_active[i]]
+    return _Scene(cams, groups, order, model.geom_type[order].astype(np.int32),
+                  model.geom_size[order].astype(np.float32),
+                  model.geom_rgba[order, :3].astype(np.float32), ambient, head_diffuse, lights,
+                  np.asarray(pose.light_xdir, np.float32),
+                  np.asarray(pose.light_xpos, np.float32))
+
+
 def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "right"),
                   height: int = 128, width: int = 128) -> Renderer:
     """Builds the pure render / segment functions for a model's named cameras.
@@ -182,54 +256,9 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
     """
     if height < 1 or width < 1:
         raise ValueError(f"image size must be positive, got {height}x{width}")
-    names = [model.camera(i).name for i in range(model.ncam)]
-    unknown = [c for c in cameras if c not in names]
-    if unknown:
-        raise ValueError(f"unknown camera {unknown[0]!r}; the model has {names}")
-    def fixed(body_id, mode) -> bool:
-        """In the world body and in fixed mode: a camera or light that never moves."""
-        return body_id == 0 and int(mode) == int(mujoco.mjtCamLight.mjCAMLIGHT_FIXED)
-
-    moving = [c for c in cameras
-              if not fixed(model.cam_bodyid[names.index(c)], model.cam_mode[names.index(c)])]
-    if moving:
-        raise ValueError(f"camera {moving[0]!r} is not fixed in the world body")
-    # MJX data holds no light poses, so every light must be fixed too
-    moving = [i for i in range(model.nlight) if model.light_active[i]
-              and not fixed(model.light_bodyid[i], model.light_mode[i])]
-    if moving:
-        raise ValueError(f"light {model.light(moving[0]).name!r} is not fixed in the world "
-                         "body; the renderer supports fixed lights only")
-    pose = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, pose)
-    mujoco.mj_camlight(model, pose)
-    cams = []
-    for c in cameras:
-        i = names.index(c)
-        rot = pose.cam_xmat[i].reshape(3, 3)
-        rays = camera_rays(float(model.cam_fovy[i]), height, width) @ rot.T
-        cams.append(Camera(pose.cam_xpos[i].astype(np.float32), rays.astype(np.float32)))
-    visible = [g for g in range(model.ngeom)
-               if model.geom_rgba[g, 3] > 0 and model.geom_group[g] in VISIBLE_GROUPS
-               and int(model.geom_type[g]) in SUPPORTED]
-    groups = {t: np.array([g for g in visible if int(model.geom_type[g]) == t], np.int32)
-              for t in SUPPORTED}
-    groups = {t: ids for t, ids in groups.items() if ids.size}
-    order = np.concatenate(list(groups.values()))  # geom ids in the concatenated hit order
-    gtype = jnp.asarray(model.geom_type[order].astype(np.int32))
-    gsize = jnp.asarray(model.geom_size[order].astype(np.float32))
-    grgb = jnp.asarray(model.geom_rgba[order, :3].astype(np.float32))
-    head = model.vis.headlight
-    ambient = float(np.asarray(head.ambient).mean()) * float(bool(head.active)) + float(
-        model.light_ambient.mean(axis=-1).sum() if model.nlight else 0.0)
-    head_diffuse = float(np.asarray(head.diffuse).mean()) * float(bool(head.active))
-    # (light id, diffuse, directional): directional lights shine along their (fixed)
-    # direction, the others from their (fixed) position
-    lights = [(i, float(model.light_diffuse[i].mean()),
-               int(model.light_type[i]) == int(mujoco.mjtLightType.mjLIGHT_DIRECTIONAL))
-              for i in range(model.nlight) if model.light_active[i]]
-    light_dir = np.asarray(pose.light_xdir, np.float32)
-    light_pos = np.asarray(pose.light_xpos, np.float32)
+    sc = _static_scene(model, cameras, height, width)
+    groups, order, cams = sc.groups, sc.order, sc.cams
+    gtype, gsize, grgb = (jnp.asarray(x) for x in (sc.gtype, sc.gsize, sc.grgb))
 
     def cast(data: mjx.Data, cam: Camera) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Nearest hit distance [P], its index into `order` [P], and world ray directions [P,3]."""
@@ -252,9 +281,10 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
         p_local = jnp.einsum("pi,pij->pj", p_world - data.geom_xpos[geom], rot)
         normal = jnp.einsum("pij,pj->pi", rot, _local_normal(p_local, gtype[k], gsize[k]))
         normal = jnp.where(jnp.sum(normal * dirs, -1, keepdims=True) > 0, -normal, normal)
-        light = ambient + head_diffuse * jnp.maximum(-jnp.sum(normal * dirs, -1), 0.0)
-        for i, diffuse, is_dir in lights:
-            to_light = -jnp.asarray(light_dir[i]) if is_dir else jnp.asarray(light_pos[i]) - p_world
+        light = sc.ambient + sc.head_diffuse * jnp.maximum(-jnp.sum(normal * dirs, -1), 0.0)
+        for i, diffuse, is_dir in sc.lights:
+            to_light = (-jnp.asarray(sc.light_dir[i]) if is_dir
+                        else jnp.asarray(sc.light_pos[i]) - p_world)
             to_light = to_light / jnp.linalg.norm(to_light, axis=-1, keepdims=True)
             light = light + diffuse * jnp.maximum(jnp.sum(normal * to_light, -1), 0.0)
         rgb = jnp.clip(grgb[k] * light[:, None], 0.0, 1.0)
