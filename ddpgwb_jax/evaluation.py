@@ -9,6 +9,11 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ddpgwb_jax.episode import Tally, advance, run_episode, start_tally
+
+__all__ = ["CPU_MAX_BATCH", "EvalMetrics", "Tally", "advance", "chunk_size", "evaluate",
+           "metrics_of", "start_tally", "summarize", "sums"]
+
 # XLA:CPU (jax 0.10) stalls, idle, on MJX batches of about 100 envs and more; on the CPU the
 # episodes run in sequential chunks of at most this many.
 CPU_MAX_BATCH = 64
@@ -40,38 +45,6 @@ def summarize(m: EvalMetrics) -> dict[str, float]:
         "misbehaviour_rate": float(jnp.mean(m.misbehaviour)),
         "mean_return": float(jnp.mean(m.ret)),
     }
-
-
-class Tally(NamedTuple):
-    """Running outcomes of a batch of episodes, one step at a time (leading axis: episodes)."""
-
-    done: jax.Array  # [E] bool: the episode has ended
-    success: jax.Array  # [E] bool
-    misbehaved: jax.Array  # [E] bool
-    steps: jax.Array  # [E] int32
-    ret: jax.Array  # [E] float
-
-
-def start_tally(num_episodes: int | tuple) -> Tally:
-    """A tally of `num_episodes` episodes (`()`: one, unbatched), none ended yet."""
-    no = jnp.zeros(num_episodes, bool)
-    return Tally(no, no, no, jnp.zeros(num_episodes, jnp.int32), jnp.zeros(num_episodes))
-
-
-def advance(tally: Tally, state, step_limit) -> Tally:
-    """Adds one env step (`state`: the states just reached) to the episodes still running.
-
-    An episode's outcome is taken at its first `terminated | truncated` (or `step_limit` steps);
-    later steps of a finished episode change nothing.
-    """
-    live = ~tally.done
-    steps = tally.steps + live.astype(jnp.int32)
-    return Tally(
-        done=tally.done | state.terminated | state.truncated | (steps >= step_limit),
-        success=tally.success | (live & state.success),
-        misbehaved=tally.misbehaved | (live & (state.failure | state.off_table)),
-        steps=steps,
-        ret=tally.ret + jnp.where(live, state.reward, 0.0))
 
 
 def metrics_of(tally: Tally) -> EvalMetrics:
@@ -131,17 +104,8 @@ def evaluate(
 
     def episode(reset_key, keys):
         """One episode from its reset key and its policy keys [horizon] (or None)."""
-
-        def body(carry, key):
-            state, tally = carry
-            inputs = [state.obs] if render is None else [state.obs, render(state.data)]
-            if key is not None:
-                inputs.append(key)
-            state = env.step(state, policy(*inputs))
-            return (state, advance(tally, state, step_limit)), None
-
-        start = (env.reset(reset_key), start_tally(()))
-        (_, tally), _ = jax.lax.scan(body, start, keys, length=horizon)
+        _, tally, _ = run_episode(env, policy, reset_key, horizon, xs=keys, render=render,
+                                  step_limit=step_limit)
         return metrics_of(tally)
 
     # vmapped over chunks of `chunk` episodes, the chunks in sequence: [episodes, ...]

@@ -48,33 +48,29 @@ def parse_args(argv: list[str]) -> RolloutConfig:
 def run(cfg: RolloutConfig) -> dict:
     """Runs the rollout on device; returns host arrays of the first and last observations."""
     import jax
-    import jax.numpy as jnp
 
     from ddpgwb_jax.controllers import make_controller
     from ddpgwb_jax.envs import make_env
+    from ddpgwb_jax.episode import run_episode
 
     env = make_env(cfg.task)
     controller = None if cfg.policy == "random" else make_controller(cfg.task, cfg.policy)
 
+    def policy(obs, random_action):
+        return random_action if controller is None else controller(obs)
+
+    def one(reset_key, acts):
+        # the tally's step limit is never reached: an episode ends only when the env ends it
+        state, tally, _ = run_episode(env, policy, reset_key, cfg.steps, xs=acts,
+                                      step_limit=cfg.steps + 1)
+        return state.obs, tally.success, tally.steps, tally.done
+
     def rollout(key):
         key_reset, key_act = jax.random.split(key)
-        state0 = jax.vmap(env.reset)(jax.random.split(key_reset, cfg.num_envs))
+        reset_keys = jax.random.split(key_reset, cfg.num_envs)
         acts = jax.random.uniform(key_act, (cfg.steps, cfg.num_envs, 5), minval=-1, maxval=1)
-
-        def body(carry, a):
-            s, done, steps, success = carry
-            if controller is not None:
-                a = jax.vmap(controller)(s.obs)
-            s = jax.vmap(env.step)(s, a)
-            steps = steps + (~done).astype(jnp.int32)
-            success = success | (~done & s.success)
-            done = done | s.terminated | s.truncated
-            return (s, done, steps, success), None
-
-        zeros = jnp.zeros(cfg.num_envs, bool)
-        init = (state0, zeros, jnp.zeros(cfg.num_envs, jnp.int32), zeros)
-        (state, done, steps, success), _ = jax.lax.scan(body, init, acts)
-        return state0.obs, state.obs, success, steps, done
+        last, success, steps, done = jax.vmap(one, in_axes=(0, 1))(reset_keys, acts)
+        return jax.vmap(env.reset)(reset_keys).obs, last, success, steps, done
 
     fn = jax.jit(rollout)
     t0 = time.perf_counter()

@@ -11,6 +11,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ddpgwb_jax.episode import run_episode
+
 FORMATS = (".gif", ".mp4")
 
 
@@ -45,25 +47,15 @@ def record(policy: Callable, env, key: jax.Array, episodes: int, render: Callabl
       (frames uint8 [T + 1, episodes, views, H, W, 3], length [episodes]: steps until each ended).
     """
     horizon = env.config.episode_length
-    state = jax.vmap(env.reset)(jax.random.split(key, episodes))
 
-    def body(carry, _):
-        state, done, length = carry
-        frames = jax.vmap(render)(state.data)
-        act = jax.vmap(policy)
-        action = act(state.obs, frames) if image_policy else act(state.obs)
-        nxt = jax.vmap(env.step)(state, action)
-        # a finished episode stays on its last frame
-        state = jax.tree.map(lambda n, o: jnp.where(done.reshape(-1, *([1] * (o.ndim - 1))), o, n),
-                             nxt, state)
-        length = length + (~done).astype(jnp.int32)
-        done = done | nxt.terminated | nxt.truncated
-        return (state, done, length), frames
+    def one(reset_key):
+        state, tally, frames = run_episode(env, policy, reset_key, horizon, render=render,
+                                           image_policy=image_policy, freeze=True,
+                                           emit=lambda s: s.frames)
+        return jnp.concatenate([frames, render(state.data)[None]]), tally.steps
 
-    init = (state, jnp.zeros(episodes, bool), jnp.zeros(episodes, jnp.int32))
-    (state, _, length), frames = jax.lax.scan(body, init, None, length=horizon)
-    last = jax.vmap(render)(state.data)[None]
-    return jnp.concatenate([frames, last]), length
+    frames, length = jax.vmap(one)(jax.random.split(key, episodes))
+    return jnp.moveaxis(frames, 0, 1), length
 
 
 def to_clip(frames: np.ndarray, length: np.ndarray, hold: int = 8) -> np.ndarray:

@@ -23,6 +23,7 @@ from ddpgwb_jax.agent.core import (
 )
 from ddpgwb_jax.buffer import Buffer, ReplayState, make_buffer
 from ddpgwb_jax.config import AgentConfig, TrainConfig
+from ddpgwb_jax.episode import Step, run_episode
 from ddpgwb_jax.evaluation import chunk_size
 from ddpgwb_jax.types import Transition
 
@@ -65,21 +66,13 @@ def make_demos(cfg: TrainConfig, env, controller: Callable[[jax.Array], jax.Arra
     def episode(reset_key: jax.Array):
         """One attempt: (success [], transitions [horizon, ...], alive [horizon])."""
 
-        def body(carry, _):
-            state, done, success = carry
-            action = controller(state.obs)
-            nxt = env.step(state, action)
-            tr = Transition(obs=state.obs, action=action, reward=nxt.reward,
-                            terminated=nxt.terminated, truncated=nxt.truncated, next_obs=nxt.obs,
-                            t=state.t)
-            alive = ~done
-            success = success | (alive & nxt.success)
-            done = done | nxt.terminated | nxt.truncated
-            return (nxt, done, success), (tr, alive)
+        def emit(s: Step):
+            return Transition(obs=s.state.obs, action=s.action, reward=s.next.reward,
+                              terminated=s.next.terminated, truncated=s.next.truncated,
+                              next_obs=s.next.obs, t=s.state.t), s.alive
 
-        start = (env.reset(reset_key), jnp.bool_(False), jnp.bool_(False))
-        (_, _, success), (trs, alive) = jax.lax.scan(body, start, None, length=horizon)
-        return success, trs, alive
+        _, tally, (trs, alive) = run_episode(env, controller, reset_key, horizon, emit=emit)
+        return tally.success, trs, alive
 
     def collect(key: jax.Array, template: ReplayState) -> ReplayState:
         # vmapped over chunks of `chunk` attempts, the chunks in sequence: [attempts, ...]
