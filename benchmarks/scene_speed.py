@@ -1,11 +1,11 @@
-"""MJX env-steps/s of the task scenes at several git revisions, on this machine.
+r"""MJX env-steps/s of the task scenes at several git revisions, on this machine.
 
 Compares scene versions (e.g. before and after the cup scenes' contact pairs were pruned) with
 the code of each revision: every revision is checked out into a temporary git worktree and
 timed by its own rollout CLI (`python -m ddpgwb_jax.rollout ... policy=random`, one compiled
 run, compile excluded), best of `--repeats` runs.
 
-  python benchmarks/scene_speed.py --revs 1be2085,HEAD --tasks block_cup,cup_cup,stacking \\
+  python benchmarks/scene_speed.py --revs 1be2085,HEAD --tasks block_cup,cup_cup,stacking \
       --num-envs 16 --out results/benchmarks/scene_speed_cpu.json
 """
 
