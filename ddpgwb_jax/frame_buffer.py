@@ -12,7 +12,8 @@ capacity // episode_length + num_envs slots (1% of the buffer at 100 steps): no 
 transition's last frame is overwritten.
 
 Memory per transition: the frames (views x H x W x 3 bytes, 98,304 at 2 x 128 x 128, plus 1% for
-the last frames) and the state transition (~200 bytes).
+the last frames) and the state transition (~300 bytes, with the qpos of its frames, from which
+a resumed run renders them again: `ddpgwb_jax.render.pose_renderers`).
 """
 
 from typing import Callable, NamedTuple
@@ -33,6 +34,7 @@ class FrameReplayState:
     head: jax.Array  # uint8 [num_envs, views, H, W, 3]: frames of the envs' current obs
     last: jax.Array  # uint8 [last_capacity, views, H, W, 3]: s_{t+1} frames of truncations
     last_ptr: jax.Array  # int32: the next slot of `last` to write
+    last_qpos: jax.Array  # float32 [last_capacity, nq]: the qpos each `last` frame shows
 
     @property
     def size(self) -> jax.Array:
@@ -87,9 +89,10 @@ def make_frame_buffer(capacity: int, batch_size: int, num_envs: int,
     def init(example: Transition) -> FrameReplayState:
         head = jnp.zeros((num_envs, *example.frames.shape), jnp.uint8)
         last = jnp.zeros((last_capacity, *example.frames.shape), jnp.uint8)
-        stored = example._replace(next_frames=None, next_slot=jnp.int32(0))
+        stored = example._replace(next_frames=None, next_qpos=None, next_slot=jnp.int32(0))
+        last_qpos = jnp.zeros((last_capacity, *example.qpos.shape), jnp.float32)
         return FrameReplayState(replay=inner.init(stored), head=head, last=last,
-                                last_ptr=jnp.int32(0))
+                                last_ptr=jnp.int32(0), last_qpos=last_qpos)
 
     def add(state: FrameReplayState, items: Transition, head: jax.Array) -> FrameReplayState:
         n = items.obs.shape[0]
@@ -98,12 +101,15 @@ def make_frame_buffer(capacity: int, batch_size: int, num_envs: int,
         need = items.truncated & ~items.terminated
         order = jnp.cumsum(need) - 1  # the rank of each truncated row, in step order
         slot = (state.last_ptr + order) % last_capacity
-        last = state.last.at[jnp.where(need, slot, last_capacity)].set(
-            items.next_frames.astype(jnp.uint8), mode="drop")
-        stored = items._replace(next_frames=None, next_slot=jnp.where(need, slot, 0))
+        at = jnp.where(need, slot, last_capacity)  # out of range: dropped
+        last = state.last.at[at].set(items.next_frames.astype(jnp.uint8), mode="drop")
+        last_qpos = state.last_qpos.at[at].set(items.next_qpos.astype(jnp.float32), mode="drop")
+        stored = items._replace(next_frames=None, next_qpos=None,
+                                next_slot=jnp.where(need, slot, 0))
         return FrameReplayState(replay=inner.add(state.replay, stored),
                                 head=head.astype(jnp.uint8), last=last,
-                                last_ptr=(state.last_ptr + jnp.sum(need)) % last_capacity)
+                                last_ptr=(state.last_ptr + jnp.sum(need)) % last_capacity,
+                                last_qpos=last_qpos)
 
     def sample(state: FrameReplayState, key: jax.Array) -> Transition:
         replay = state.replay
@@ -115,7 +121,7 @@ def make_frame_buffer(capacity: int, batch_size: int, num_envs: int,
                                 frames[(idx + num_envs) % capacity])
         truncated = (batch.truncated & ~batch.terminated)[:, None, None, None, None]
         next_frames = jnp.where(truncated, state.last[batch.next_slot], next_frames)
-        return batch._replace(next_frames=next_frames, next_slot=None)
+        return batch._replace(next_frames=next_frames, next_slot=None, qpos=None)
 
     def can_sample(state: FrameReplayState) -> jax.Array:
         return inner.can_sample(state.replay)

@@ -10,7 +10,7 @@ Cost per image is pixels x geoms ray tests of a few dozen flops each, all elemen
 XLA; only the winning geom's normal and colour are computed per pixel.
 """
 
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -303,3 +303,23 @@ def make_renderer(model: mujoco.MjModel, cameras: tuple[str, ...] = ("left", "ri
 
     return Renderer(render=render, segment=segment, cameras=tuple(cameras), height=height,
                     width=width)
+
+
+def pose_renderers(renderer: Renderer, mjx_model) -> tuple[Callable, Callable]:
+    """Frames as a pure function of the joint positions: `(render_state, render_qpos)`.
+
+    `render_state(data)` recomputes the poses from `data.qpos` (`mjx.kinematics`) before it
+    renders, so a state's frames are exactly `render_qpos(data.qpos)`: a replay buffer can keep
+    the qpos of its frames and render them again (a checkpoint without frames). After
+    `mjx.step` a state's stored poses are those of the qpos before the step's integration; the
+    recomputed ones are those of its qpos, what the observation reports.
+    """
+    template = mjx.make_data(mjx_model)
+
+    def render_state(data: mjx.Data) -> jax.Array:
+        return renderer.render(mjx.kinematics(mjx_model, data))
+
+    def render_qpos(qpos: jax.Array) -> jax.Array:
+        return render_state(template.replace(qpos=qpos))
+
+    return render_state, render_qpos

@@ -121,6 +121,21 @@ def _compile(trainer: Trainer, shard: NamedSharding, keys: jax.Array):
     return init_fn, eval_key_fn, abstract, learn_c, score_c
 
 
+def _saved_form(trainer: Trainer, shard: NamedSharding, abstract):
+    """(to_saved, saved abstract, from_saved): what a checkpoint holds of the state.
+
+    Image runs leave their frames out (a uint8 scalar in their place) and render them again
+    from the qpos the state keeps when they resume (`training.frame_codec`); other runs save
+    the state as it is.
+    """
+    if trainer.strip_frames is None:
+        return (lambda s: s), abstract, (lambda s: s)
+    strip = jax.jit(jax.vmap(trainer.strip_frames))
+    saved = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=shard),
+                         jax.eval_shape(strip, abstract))
+    return strip, saved, jax.jit(jax.vmap(trainer.restore_frames), out_shardings=shard)
+
+
 def _open(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, custom: list,
           main: bool, abstract, start):
     """(state, session): restored from the checkpoint, or `start()` of a new run.
@@ -177,22 +192,23 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     init_fn, eval_key_fn, abstract, learn_c, score_c = _compile(trainer, shard, keys)
     custom = [name for name, part in (("env", env), ("controllers", controllers))
               if part is not None]
-    state, session = _open(cfg, run_dir, resume, command, custom, main, abstract,
+    to_saved, saved_abstract, from_saved = _saved_form(trainer, shard, abstract)
+    state, session = _open(cfg, run_dir, resume, command, custom, main, saved_abstract,
                            lambda: init_fn(keys))
-    if resume:
-        state = distributed.to_devices(state, shard)
+    if resume:  # image runs render their frames again here
+        state = from_saved(distributed.to_devices(state, shard))
     jax.block_until_ready(state)
     session.timings["compile_s"] += time.perf_counter() - t0
     say(f"compiled in {time.perf_counter() - t0:.0f} s")
     evaluations = _Evaluations(trainer, shard, learn_c, score_c, eval_key_fn)
-    state = _periods(cfg, run_dir, state, session, evaluations, t0, main)
+    state = _periods(cfg, run_dir, state, session, evaluations, t0, main, to_saved)
     if session.evals_done < cfg.num_evals and cfg.checkpoint_every > 0:
         return None
     return _final_test(cfg, run_dir, trainer, state, session, score_c, shard, t0, main)
 
 
 def _periods(cfg: TrainConfig, run_dir: Path, state, session: _Session,
-             evaluations: _Evaluations, t0: float, main: bool):
+             evaluations: _Evaluations, t0: float, main: bool, to_saved):
     """Trains period after period until the run's end or its stop; returns the state.
 
     Rows are written as evaluations finish (with overlap, a period's row after the
@@ -241,7 +257,7 @@ def _periods(cfg: TrainConfig, run_dir: Path, state, session: _Session,
             session.timings["train_s"] += time.perf_counter() - t_loop
             t_loop = time.perf_counter()
             if saving:
-                checkpoint.save(run_dir / CHECKPOINT, state,
+                checkpoint.save(run_dir / CHECKPOINT, to_saved(state),
                                 session.meta(session.elapsed + time.perf_counter() - t0))
             since_ckpt = 0
             t_period = time.perf_counter()

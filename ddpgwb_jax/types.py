@@ -20,3 +20,7 @@ class Transition(NamedTuple):
     frames: jax.Array | None = None
     next_frames: jax.Array | None = None
     next_slot: jax.Array | None = None
+    # ... and the qpos of s_t and s_{t+1} (float32 [nq]), from which those frames are rendered
+    # again after a checkpoint that left them out (`ddpgwb_jax.render.pose_renderers`)
+    qpos: jax.Array | None = None
+    next_qpos: jax.Array | None = None

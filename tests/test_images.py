@@ -1,5 +1,8 @@
 """Image policies: frame buffer bookkeeping, spatial-softmax keypoints, image actor, train step."""
 
+import dataclasses
+import json
+
 import flax.linen
 import jax
 import jax.numpy as jnp
@@ -9,7 +12,7 @@ import pytest
 from ddpgwb_jax import config
 from ddpgwb_jax.agent.networks import ImageActor, spatial_softmax
 from ddpgwb_jax.frame_buffer import last_capacity_for, make_frame_buffer
-from ddpgwb_jax.training import make_train
+from ddpgwb_jax.training import make_train, seed_keys
 from ddpgwb_jax.types import Transition
 
 pytestmark = pytest.mark.slow  # MJX physics, rendering or compiles: minutes on a CPU
@@ -36,7 +39,8 @@ def _stream(num_envs, steps, seed=0, episode_length=None):
     terminations (10% per step).
 
     Returns a list of (items, head) to add: obs / next_obs hold the state ids; the frames of a
-    transition show its obs id, its next_frames the id of the true next state.
+    transition show its obs id, its next_frames the id of the true next state (and qpos /
+    next_qpos hold those ids too).
     """
     rng = np.random.default_rng(seed)
     next_id = num_envs
@@ -58,7 +62,9 @@ def _stream(num_envs, steps, seed=0, episode_length=None):
             obs=jnp.asarray(current, jnp.float32)[:, None], action=jnp.zeros((num_envs, 1)),
             reward=jnp.zeros(num_envs), terminated=jnp.asarray(terminated),
             truncated=jnp.asarray(truncated), next_obs=jnp.asarray(nxt, jnp.float32)[:, None],
-            frames=_frame(current), next_frames=_frame(nxt))
+            frames=_frame(current), next_frames=_frame(nxt),
+            qpos=jnp.asarray(current, jnp.float32)[:, None],
+            next_qpos=jnp.asarray(nxt, jnp.float32)[:, None])
         reset = np.arange(next_id, next_id + num_envs)
         next_id += num_envs
         current = np.where(ends, reset, nxt)
@@ -73,6 +79,10 @@ def _check_next_frames(buf, blocks, capacity, draws=5):
     for items, head in blocks:
         state = add(state, items, head)
     assert int(state.size) == min(len(blocks) * blocks[0][0].obs.shape[0], capacity)
+    # every frame kept sits beside the qpos it shows (what a resumed run renders again)
+    data = state.replay.data
+    np.testing.assert_array_equal(_frame_id(data.frames), np.asarray(data.qpos[:, 0]))
+    np.testing.assert_array_equal(_frame_id(state.last), np.asarray(state.last_qpos[:, 0]))
     truncations = 0
     for i in range(draws):
         b = sample(state, jax.random.key(i))
@@ -250,3 +260,29 @@ def test_image_obs_needs_ddpgwb():
         config.resolve(["obs=image", "algo=her"])
     with pytest.raises(ValueError, match="unknown obs 'pixels'"):
         config.resolve(["obs=pixels"])
+
+
+@pytest.mark.slow  # three short image runs of the stacking env
+def test_a_resumed_image_run_renders_its_frames_again_and_equals_the_uninterrupted_one(
+        tmp_path):
+    """The checkpoint leaves every frame out; the resumed run renders them from the kept qpos."""
+    from ddpgwb_jax.runner import CHECKPOINT, run
+
+    cfg = config.resolve(["obs=image", "image_size=8", "num_envs=2", "collect_steps=2",
+                          "total_steps=48", "eval_every=16", "eval_episodes=2",
+                          "test_episodes=2", "agent.batch_size=8", "agent.hidden=16",
+                          "episode_length=6", "warmup_ramp=false", "checkpoint_every=1",
+                          "progress=false", "seeds=2"])
+    full = run(cfg, tmp_path / "full")
+    assert run(dataclasses.replace(cfg, stop_after=2), tmp_path / "part") is None
+    ts = jax.eval_shape(jax.vmap(make_train(cfg).init), seed_keys(cfg))
+    nbytes = lambda tree: sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(tree))  # noqa: E731
+    frames = nbytes([ts.frames, ts.replay.head, ts.replay.last, ts.replay.replay.data.frames])
+    saved = (tmp_path / "part" / CHECKPOINT).stat().st_size
+    assert saved < nbytes(ts) - frames + 32_768  # the state without its frames, and a header
+    resumed = run(cfg, tmp_path / "part", resume=True)
+    drop = lambda s: {k: v for k, v in s.items() if k != "wall_s"}  # noqa: E731
+    assert [drop(s) for s in full["seeds"]] == [drop(s) for s in resumed["seeds"]]
+    rows = [[drop(json.loads(ln)) for ln in (tmp_path / d / "metrics.jsonl").read_text()
+             .splitlines()] for d in ("full", "part")]
+    assert rows[0] == rows[1] and len(rows[0]) == cfg.num_evals * cfg.seeds

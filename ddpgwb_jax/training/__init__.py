@@ -22,7 +22,7 @@ from ddpgwb_jax.agent.core import Agent, Batches
 from ddpgwb_jax.buffer import make_buffer
 from ddpgwb_jax.config import TrainConfig
 from ddpgwb_jax.frame_buffer import last_capacity_for, make_frame_buffer
-from ddpgwb_jax.render import make_renderer
+from ddpgwb_jax.render import make_renderer, pose_renderers
 from ddpgwb_jax.training.collect import make_collect_step
 from ddpgwb_jax.training.overlap import eval_slots, idle_slots, make_overlap
 from ddpgwb_jax.training.records import (
@@ -70,15 +70,52 @@ def batches_for(cfg: TrainConfig, env, controllers: Sequence[Callable], buffer) 
                    sample=lambda replay, data, key, key_data: (buffer.sample(replay, key), None))
 
 def _buffer(cfg: TrainConfig, env):
-    """The replay buffer (of frames too for image policies), its renderer and frame shape."""
+    """The replay buffer (of frames too for image policies), its renderers and frame shape.
+
+    Returns (buffer, render_state, render_qpos, image_shape); the renderers are None for state
+    policies (see `ddpgwb_jax.render.pose_renderers`).
+    """
     if cfg.obs != "image":
-        return make_buffer(cfg.buffer_capacity, cfg.agent.batch_size), None, None
+        return make_buffer(cfg.buffer_capacity, cfg.agent.batch_size), None, None, None
     renderer = make_renderer(env.mj_model, height=cfg.image_size, width=cfg.image_size)
     image_shape = (len(renderer.cameras), cfg.image_size, cfg.image_size, 3)
     buffer = make_frame_buffer(
         cfg.buffer_capacity, cfg.agent.batch_size, cfg.num_envs,
         last_capacity_for(cfg.buffer_capacity, cfg.num_envs, env.config.episode_length))
-    return buffer, renderer.render, image_shape
+    return (buffer, *pose_renderers(renderer, env.mjx_model), image_shape)
+
+
+# Frames rendered at once when a resumed image run renders its buffer again
+RERENDER_BATCH = 256
+
+
+def frame_codec(render_qpos: Callable, rerender_batch: int = RERENDER_BATCH):
+    """(strip, restore): an image run's state without its frames, and the frames rendered back.
+
+    Every frame of a state (the envs' current ones, the buffer's, its last-frame ring) is
+    `render_qpos` of a qpos the state keeps, so a checkpoint can leave the frames out: `strip`
+    puts a uint8 scalar in their place, `restore` renders them again from the kept qpos (in
+    batches of `rerender_batch`). `restore(strip(ts))` equals `ts` wherever a frame is read.
+    """
+    nil = jnp.zeros((), jnp.uint8)
+
+    def strip(ts: TrainState) -> TrainState:
+        fb = ts.replay
+        data = fb.replay.data._replace(frames=nil)
+        return ts.replace(frames=nil, replay=fb.replace(
+            head=nil, last=nil, replay=fb.replay.replace(data=data)))
+
+    def frames_of(qpos: jax.Array) -> jax.Array:
+        return jax.lax.map(render_qpos, qpos, batch_size=min(rerender_batch, qpos.shape[0]))
+
+    def restore(ts: TrainState) -> TrainState:
+        fb = ts.replay
+        frames = frames_of(ts.env_state.data.qpos)  # also the buffer's head (its last add)
+        data = fb.replay.data._replace(frames=frames_of(fb.replay.data.qpos))
+        return ts.replace(frames=frames, replay=fb.replace(
+            head=frames, last=frames_of(fb.last_qpos), replay=fb.replay.replace(data=data)))
+
+    return strip, restore
 
 def make_init(cfg: TrainConfig, env, agent: Agent, buffer, batches: Batches,
               render: Callable | None, slots: int) -> Callable:
@@ -94,7 +131,9 @@ def make_init(cfg: TrainConfig, env, agent: Agent, buffer, batches: Batches,
             obs=env_state.obs[0], action=jnp.zeros(env.act_dim), reward=env_state.reward[0],
             terminated=env_state.terminated[0], truncated=env_state.truncated[0],
             next_obs=env_state.obs[0], t=env_state.t[0],
-            frames=frames[0] if image else None)
+            frames=frames[0] if image else None,
+            qpos=env_state.data.qpos[0] if image else None,
+            next_qpos=env_state.data.qpos[0] if image else None)
         zero = jnp.int32(0)
         demos = batches.init(key_demo, buffer.init(example))
         pending = idle_slots(cfg, env, agent_state.actor_params, key, slots) if slots else None
@@ -122,7 +161,7 @@ def make_train(cfg: TrainConfig, env=None,
     if env is None:
         env, default_controllers = make_env_and_controllers(cfg)
         controllers = default_controllers if controllers is None else controllers
-    buffer, render, image_shape = _buffer(cfg, env)
+    buffer, render, render_qpos, image_shape = _buffer(cfg, env)
     agent = agent_for(cfg, env, controllers, image_shape)
     batches = batches_for(cfg, env, controllers, buffer)
     a = cfg.agent
@@ -148,12 +187,14 @@ def make_train(cfg: TrainConfig, env=None,
         ts, curves = jax.lax.scan(lambda st, _: run_period(st), ts, None, length=cfg.num_evals)
         return TrainOutput(state=ts, curves=curves, test=s.test(ts))
 
+    strip, restore = frame_codec(render_qpos) if render_qpos is not None else (None, None)
     return Trainer(init=init, run_period=run_period, test=s.test, train=train, agent=agent,
                    learn=learn, score=s.score, eval_key=s.eval_key, record=s.record,
                    test_keys=s.test_keys, test_record=s.test_record, overlap=overlap,
                    eval_slots=slots, first_pending=o and o.first_pending,
                    learn_overlapped=o and o.learn_overlapped,
-                   record_pending=o and o.record_pending)
+                   record_pending=o and o.record_pending, strip_frames=strip,
+                   restore_frames=restore)
 
 def seed_keys(cfg: TrainConfig) -> jax.Array:
     """Keys of the run's seeds: seed i of a sweep is `cfg.seed + i`, as if run alone."""

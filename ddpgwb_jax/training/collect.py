@@ -80,7 +80,9 @@ def make_collect_step(cfg: TrainConfig, env, agent: Agent, epsilon: Callable,
         transition = Transition(obs=ts.env_state.obs, action=stored, reward=nxt.reward,
                                 terminated=nxt.terminated, truncated=nxt.truncated,
                                 next_obs=nxt.obs, t=ts.env_state.t, frames=ts.frames,
-                                next_frames=next_frames)
+                                next_frames=next_frames,
+                                qpos=ts.env_state.data.qpos if image else None,
+                                next_qpos=nxt.data.qpos if image else None)
 
         def where_done(f, x):
             return jnp.where(done.reshape(-1, *([1] * (x.ndim - 1))), f, x)

@@ -116,4 +116,8 @@ class Trainer(NamedTuple):
     first_pending: Callable | None = None
     learn_overlapped: Callable | None = None
     record_pending: Callable | None = None
+    # obs=image: `strip_frames(ts)` leaves the frames out of a state (for its checkpoint) and
+    # `restore_frames(ts)` renders them again from the qpos it keeps (`frame_codec`)
+    strip_frames: Callable | None = None
+    restore_frames: Callable | None = None
 
