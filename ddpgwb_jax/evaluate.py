@@ -145,10 +145,13 @@ def evaluate_trained(task: str, cfg: EvaluateConfig) -> dict:
     import jax
 
     from ddpgwb_jax.evaluation import evaluate
-    from ddpgwb_jax.render import make_renderer
+    from ddpgwb_jax.render import make_renderer, pose_renderers
 
     env, policy, size = make_policy(task, cfg.policy, cfg)
-    render = None if size is None else make_renderer(env.mj_model, height=size, width=size).render
+    render = None  # image policies see the frames their training rendered (of each qpos)
+    if size is not None:
+        render, _ = pose_renderers(make_renderer(env.mj_model, height=size, width=size),
+                                   env.mjx_model)
     chunk = cfg.chunk or cfg.episodes
     fn = jax.jit(lambda key: evaluate(policy, env, key, chunk, render=render))
     name = f"{Path(cfg.policy).name}/seed{cfg.policy_seed}"
@@ -161,11 +164,12 @@ def write_video(cfg: EvaluateConfig) -> None:
     import numpy as np
 
     from ddpgwb_jax import video
-    from ddpgwb_jax.render import make_renderer
+    from ddpgwb_jax.render import make_renderer, pose_renderers
 
     env, policy, size = make_policy(cfg.task, cfg.policy, cfg)
     image = size is not None
-    render = make_renderer(env.mj_model, height=size or 128, width=size or 128).render
+    render, _ = pose_renderers(make_renderer(env.mj_model, height=size or 128, width=size or 128),
+                               env.mjx_model)
     frames, length = jax.jit(lambda k: video.record(policy, env, k, cfg.video_episodes, render,
                                                     image))(jax.random.key(cfg.seed))
     video.write(cfg.video, video.to_clip(np.asarray(frames), np.asarray(length)))

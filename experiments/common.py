@@ -19,9 +19,11 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from ddpgwb_jax.names import TASK_NAMES
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"
-TASKS = ("stacking", "block_cup", "cup_cup")
+TASKS = TASK_NAMES  # the registered tasks (ddpgwb_jax/tasks/)
 SEEDS = 5
 
 
