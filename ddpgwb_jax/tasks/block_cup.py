@@ -2,15 +2,13 @@
 
 import jax
 
-from ddpgwb_jax.envs import iiwa
 from ddpgwb_jax.envs.core import TaskSpec
-from ddpgwb_jax.tasks.common import CUBE_Z, CUP_Z, Task, cup_tipped, xy_dist
+from ddpgwb_jax.tasks.common import CUBE_Z, CUP_Z, Task, cup_tipped, in_upright_cup
 
 
 def success(obj_pos: jax.Array, obj_xmat: jax.Array) -> jax.Array:
     """Cube within 1 cm (xy) of the cup's axis, below cup centre + 5 cm, cup upright (< 0.2)."""
-    return ((xy_dist(obj_pos) < 0.01) & (obj_pos[0, 2] - obj_pos[1, 2] < 0.05)
-            & (iiwa.tilt(obj_xmat[1]) < 0.2))
+    return in_upright_cup(obj_pos, obj_xmat, 0.05)
 
 
 TASK = Task(

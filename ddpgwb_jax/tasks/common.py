@@ -33,6 +33,15 @@ def xy_dist(obj_pos: jax.Array) -> jax.Array:
     return jnp.linalg.norm(obj_pos[0, :2] - obj_pos[1, :2])
 
 
+def in_upright_cup(obj_pos: jax.Array, obj_xmat: jax.Array, depth: float) -> jax.Array:
+    """Object 0 in the cup: within 1 cm (xy) of its axis, below its centre + `depth`.
+
+    The cup (object 1) must stand upright too (tilt < 0.2 rad).
+    """
+    return ((xy_dist(obj_pos) < 0.01) & (obj_pos[0, 2] - obj_pos[1, 2] < depth)
+            & (iiwa.tilt(obj_xmat[1]) < 0.2))
+
+
 def never(obj_pos: jax.Array, obj_xmat: jax.Array) -> jax.Array:
     """No irrecoverable failure that ends the episode."""
     del obj_xmat

@@ -2,15 +2,13 @@
 
 import jax
 
-from ddpgwb_jax.envs import iiwa
 from ddpgwb_jax.envs.core import TaskSpec
-from ddpgwb_jax.tasks.common import CUP_Z, Task, either_cup_tipped, xy_dist
+from ddpgwb_jax.tasks.common import CUP_Z, Task, either_cup_tipped, in_upright_cup
 
 
 def success(obj_pos: jax.Array, obj_xmat: jax.Array) -> jax.Array:
     """Small cup within 1 cm (xy) of the big one, below its centre + 8 cm, big cup upright."""
-    return ((xy_dist(obj_pos) < 0.01) & (obj_pos[0, 2] - obj_pos[1, 2] < 0.08)
-            & (iiwa.tilt(obj_xmat[1]) < 0.2))
+    return in_upright_cup(obj_pos, obj_xmat, 0.08)
 
 
 TASK = Task(
