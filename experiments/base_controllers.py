@@ -38,11 +38,11 @@ import numpy as np  # noqa: E402
 
 from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.controllers import controller_law, controller_params  # noqa: E402
-from ddpgwb_jax.controllers.core import FORCE, OBJ0_POS, OBJ1_POS  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
 from ddpgwb_jax.evaluation import chunk_size  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES  # noqa: E402
+from ddpgwb_jax.obs_layout import FORCE, OBJ0_POS, OBJ1_POS  # noqa: E402
 
 REASONS = ("tipped", "never_grasped", "time_out", "misplaced", "dropped")
 LIFTED_DZ = 0.02  # object 0 this far above its resting height counts as picked up

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ddpgwb_jax.obs_layout import (  # noqa: F401
+from ddpgwb_jax.obs_layout import (
     EE_POS,
     EE_YAW,
     FORCE,

@@ -21,7 +21,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ddpgwb_jax.controllers.core import (
+from ddpgwb_jax.controllers.core import wrap_quarter_turn
+from ddpgwb_jax.obs_layout import (
     EE_POS,
     EE_YAW,
     FORCE,
@@ -30,7 +31,6 @@ from ddpgwb_jax.controllers.core import (
     OBJ1_POS,
     OBJ1_YAW,
     OPENING,
-    wrap_quarter_turn,
 )
 
 
