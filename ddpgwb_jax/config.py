@@ -146,7 +146,7 @@ _PRESETS = {
 def validate(cfg: TrainConfig) -> TrainConfig:
     """Checks a config; raises ValueError (one line naming the valid choices) on a bad value."""
     tasks.check(cfg.task)
-    algo = registry.check(cfg.algo)
+    registry.check(cfg.algo)
     if cfg.preset not in PRESETS:
         raise ValueError(f"unknown preset {cfg.preset!r}; valid presets: {', '.join(PRESETS)}")
     bad = [c for c in cfg.agent.controllers if c not in CONTROLLER_VARIANTS]
@@ -168,9 +168,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown obs {cfg.obs!r}; valid obs: {', '.join(OBS_KINDS)}")
     if cfg.eval_overlap not in OVERLAP:
         raise ValueError(f"unknown eval_overlap {cfg.eval_overlap!r}; valid: {', '.join(OVERLAP)}")
-    if cfg.obs == "image" and not algo.images:
-        images = ", ".join(n for n, e in registry.ALGORITHMS.items() if e.images)
-        raise ValueError(f"obs=image runs with algo={images} only, not {cfg.algo}")
+    if cfg.obs == "image":
+        registry.check_images(cfg.algo)
     for name in ("net_dtype", "image_dtype"):
         if getattr(cfg.agent, name) not in COMPUTE_DTYPES:
             raise ValueError(f"unknown agent.{name} {getattr(cfg.agent, name)!r}; valid: "

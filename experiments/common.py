@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Callable
 
 from ddpgwb_jax.names import TASK_NAMES
+from ddpgwb_jax.provenance import git_revision
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"
@@ -95,13 +96,6 @@ def images(tasks) -> list[Cell]:
 EXPERIMENTS: dict[str, Callable] = {"table1": table1, "learning_curves": table1,
                                     "ensemble": ensemble, "no_target_actor": no_target_actor,
                                     "images": images}
-
-
-def git_revision() -> str:
-    """The tree's git revision, `$DDPGWB_GIT_REVISION` first (see `ddpgwb_jax.provenance`)."""
-    from ddpgwb_jax import provenance
-
-    return provenance.git_revision()
 
 
 def _write(path: Path, doc: dict) -> None:

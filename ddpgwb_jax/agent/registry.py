@@ -36,6 +36,13 @@ def names() -> tuple[str, ...]:
     return tuple(ALGORITHMS)
 
 
+def check_images(name: str) -> None:
+    """A one-line ValueError unless algorithm `name` may train image policies."""
+    if not check(name).images:
+        images = ", ".join(n for n, e in ALGORITHMS.items() if e.images)
+        raise ValueError(f"obs=image runs with algo={images} only, not {name}")
+
+
 def check(name: str) -> Entry:
     """The entry of `name`; a one-line ValueError naming the valid algorithms otherwise."""
     if name not in ALGORITHMS:
@@ -58,9 +65,8 @@ def make_agent(cfg, obs_dim: int, act_dim: int, controllers, algo: str = "ddpgwb
 
     if not controllers:
         raise ValueError("an agent needs at least one base controller")
-    if image_shape is not None and not check(algo).images:
-        raise ValueError(f"image observations are supported for "
-                         f"{', '.join(n for n, e in ALGORITHMS.items() if e.images)}, not {algo}")
+    if image_shape is not None:
+        check_images(algo)
     spec = AgentSpec(obs_dim, act_dim, tuple(controllers), task, image_shape, obs_scale,
                      obs_features)
     return load(algo).make_agent(cfg, spec)
