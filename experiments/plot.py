@@ -4,7 +4,9 @@
 
 Writes results/<experiment>/table.md for table1, ensemble, no_target_actor and images (ours,
 mean ± std over the seeds found, next to the paper's numbers; cells without results show "—"),
-and docs/figures/learning_curves.png and docs/figures/ensemble.png.
+results/controllers/table.md (the default controllers' rows of results/base_controllers.json)
+and results/controllers/all.md (every row), and docs/figures/learning_curves.png and
+docs/figures/ensemble.png.
 """
 
 import argparse
@@ -120,6 +122,31 @@ def images_md() -> str:
         (lambda t: [], lambda t, d: f"{PAPER_IMAGES[t]}")])
 
 
+REASONS = ("tipped", "never_grasped", "time_out", "misplaced", "dropped")
+
+
+def controllers_md(only_default: bool) -> str:
+    """The base-controller profile (results/base_controllers.json) as a markdown table."""
+    path = common.RESULTS / "base_controllers.json"
+    head = ("| task | controller | steps | σ | success | misbehaviour | mean steps | "
+            + " | ".join(r.replace("_", " ") for r in REASONS) + " |")
+    lines = [head, "|---" * (head.count("|") - 1) + "|"]
+    if not path.exists():
+        return "\n".join(lines) + "\n\nNo results yet.\n"
+    doc = json.loads(path.read_text())
+    for r in doc["rows"]:
+        if only_default and r["controller"] != "default":
+            continue
+        steps = "-" if r["mean_steps"] is None else f"{r['mean_steps']:.1f}"
+        lines.append(f"| {TASK_TITLES[r['task']]} | {r['controller']} | {r['episode_length']} | "
+                     f"{r['sigma']:g} | {100 * r['success_rate']:.1f}% | "
+                     f"{100 * r['misbehaviour_rate']:.1f}% | {steps} | "
+                     + " | ".join(f"{100 * r['failures'][k]:.1f}%" for k in REASONS) + " |")
+    note = (f"{doc['episodes']} episodes per row; {doc['card']}, {doc['date']}, commit "
+            f"{doc['git_revision'][:7]}: `{doc['command']}`.")
+    return "\n".join(lines) + "\n\n" + note + "\n"
+
+
 def _with_cards(lines: list[str], seen: set[str]) -> str:
     note = ("Runs: " + "; ".join(sorted(seen)) + ".") if seen else "No results yet."
     return "\n".join(lines) + "\n\n" + note + " Mean ± std over seeds (count in brackets).\n"
@@ -214,6 +241,11 @@ def main(argv: list[str] | None = None) -> int:
         out = common.RESULTS / name / "table.md"
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(fn())
+        print("wrote", out)
+    for name, only_default in (("table.md", True), ("all.md", False)):
+        out = common.RESULTS / "controllers" / name
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(controllers_md(only_default))
         print("wrote", out)
     figures = Path(args.figures)
     figures.mkdir(parents=True, exist_ok=True)

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-TABLES = ["table1", "ensemble", "no_target_actor", "images"]
+TABLES = ["table1", "ensemble", "no_target_actor", "images", "controllers"]
 
 
 def _rows(text: str) -> list[str]:
