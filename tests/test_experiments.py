@@ -309,3 +309,46 @@ def test_profile_refuses_an_unknown_controller_before_any_work(tmp_path):
     with pytest.raises(SystemExit) as exit_info:
         bc.main(["--controllers", "base7", "--out", str(out)])
     assert exit_info.value.code == 2 and not out.exists()
+
+
+def test_grasp_probe_reads_tipping_rims_release_and_grasp_off_a_trajectory():
+    import grasp_probe as gp
+    import numpy as np
+
+    from ddpgwb_jax.obs_layout import EE_POS, FORCE, OBJ0_POS, OBJ1_POS
+
+    n, T = 3, gp.HORIZON
+    obs = np.zeros((n, T, 20), np.float32)
+    obs[..., OBJ0_POS] = [0.5, 0.0, 0.075]
+    obs[..., OBJ1_POS] = [0.5, 0.006, 0.075]
+    obs[..., EE_POS] = [0.5, 0.0, 0.1]
+    lean = np.zeros((n, T, 2), np.float32)
+    success, failure = np.zeros((n, T), bool), np.zeros((n, T), bool)
+    base = np.zeros((n, T, 5), np.float32)
+    # episode 0: grasped 2 cm off the grasp point at step 10, lifted, let go 4 steps after its
+    # gate opens at step 20, then succeeds at step 30
+    obs[0, 10:24, FORCE] = 20.0
+    obs[0, 11:, OBJ0_POS.start + 2] = 0.2
+    obs[0, :, EE_POS.start] = 0.52
+    base[0, 20:, 4] = 0.1
+    success[0, 30:] = True
+    # episode 1: held from step 10 on, leans past 0.2 rad at step 40 at 0.21 m, fails at 45
+    obs[1, 10:, FORCE] = 20.0
+    obs[1, 11:, OBJ0_POS.start + 2] = 0.21
+    lean[1, 40:, 1] = 0.5
+    failure[1, 45:] = True
+    # episode 2: neither; object 0 left on a rim (0.17 m) after a 150 N push
+    obs[2, 11:, OBJ0_POS.start + 2] = 0.17
+    obs[2, 50, FORCE] = 150.0
+    res = gp.analyse({"obs": obs, "lean": lean, "success": success, "failure": failure,
+                      "base": base})
+    assert (res["success"], res["failure"], res["neither"]) == (1, 1, 1)
+    assert res["failures_tipping_while_held"] == 1
+    assert res["object0_z_at_lean_median_m"] == pytest.approx(0.21)
+    assert res["object0_axis_distance_at_lean_m"][1] == pytest.approx(0.006, abs=1e-4)
+    assert res["neither_on_rim"] == 1 and res["neither_on_rim_peak_force_median_n"] == 150.0
+    assert res["release_delay_steps"] == {"median": 4.0, "min": 4, "max": 4, "n": 1}
+    assert res["grasp_offset_m"]["success"] == {"median": pytest.approx(0.02, abs=1e-4),
+                                                "above_1cm": 1, "n": 1}
+    # episodes 1 and 2 (the push reads as holding, raised): neither off the grasp point
+    assert res["grasp_offset_m"]["other"] == {"median": 0.0, "above_1cm": 0, "n": 2}

@@ -1,0 +1,198 @@
+"""How a base controller's episodes go wrong: the grasp, the release and the rim, step by step.
+
+  python experiments/grasp_probe.py --task cup_cup --episodes 48             # noise-free
+  python experiments/grasp_probe.py --task stacking --episodes 48 --noise 0.1
+  python experiments/grasp_probe.py --task cup_cup --grip-force 3             # a weaker grip
+
+Runs the task's controller (`--controller`, default `default`) for `--episodes` episodes of 100
+steps, with N(0, noise) added to every action, records every step and reads off:
+
+* outcome: success, failure (a cup tipped or an object left the table) or neither, whichever
+  came first;
+* of the failures, those where the first lean beyond 0.2 rad came while object 0 was held, and
+  object 0's height and its xy distance from object 1's axis at that step;
+* of the episodes that ended neither, those with object 0 still above 0.12 m (on a rim) and
+  the peak finger force seen in them;
+* the release delay: env steps from the first step the law starts opening while holding (the
+  gate) to the step the fingers let go;
+* the grasp: object 0's xy offset from the grasp point two steps after it first rose held, for
+  the successes and the other episodes apart.
+
+`--grip-force N` (the finger servo's force limit; also its gain, scaled from 20 N) and
+`--cone elliptic --impratio R` change the loaded scene for the run, to show what a different
+grip does; the defaults leave the scene as committed. Writes `--out` (JSON with card, date,
+command and git revision) and prints a summary.
+"""
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from ddpgwb_jax import _xla  # noqa: E402
+
+_xla.configure()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ddpgwb_jax import provenance  # noqa: E402
+from ddpgwb_jax.controllers import make_controller  # noqa: E402
+from ddpgwb_jax.envs import core, iiwa, make_env  # noqa: E402
+from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
+from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES  # noqa: E402
+from ddpgwb_jax.obs_layout import EE_POS, FORCE, OBJ0_POS, OBJ1_POS  # noqa: E402
+
+HORIZON = 100
+LEAN = 0.2  # rad: a lean counted as the start of tipping
+ON_RIM = 0.12  # m: object 0's centre above this at the step limit (not in a cup, not down)
+GRIP_FORCE = 20.0  # N: the committed finger servo's squeeze
+
+
+def _patched_loader(grip_force: float, cone: str, impratio: float):
+    """`core.load_model` with the gripper and friction settings of this probe."""
+    load = core.load_model
+
+    def loader(scene, config):
+        m = load(scene, config)
+        if grip_force:
+            a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "gripper")
+            ratio = grip_force / GRIP_FORCE
+            m.actuator_gainprm[a, 0] *= ratio
+            m.actuator_biasprm[a, 1:3] *= ratio
+            m.actuator_forcerange[a] *= ratio
+        if cone == "elliptic":
+            m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+        if impratio:
+            m.opt.impratio = impratio
+        return m
+
+    return loader
+
+
+def record(task: str, controller: str, episodes: int, noise: float, seed: int) -> dict:
+    """Every step of `episodes` episodes: observation, lean of both objects, flags, actions."""
+    env = make_env(task, EnvConfig(episode_length=HORIZON))
+    law = make_controller(task, controller)
+
+    def episode(key):
+        k_reset, k_noise = jax.random.split(key)
+
+        def body(state, k):
+            base = law(state.obs)
+            act = jnp.clip(base + noise * jax.random.normal(k, base.shape), -1.0, 1.0)
+            nxt = env.step(state, act)
+            lean = jax.vmap(iiwa.tilt)(nxt.data.xmat[env.ids.object_body].reshape(2, 9))
+            return nxt, {"obs": nxt.obs, "lean": lean, "success": nxt.success,
+                         "failure": nxt.failure | nxt.off_table, "base": base}
+
+        _, steps = jax.lax.scan(body, env.reset(k_reset), jax.random.split(k_noise, HORIZON))
+        return steps
+
+    run = jax.jit(jax.vmap(episode))
+    keys = jax.random.split(jax.random.key(seed), episodes)
+    chunk = 16
+    parts = [jax.device_get(run(keys[i:i + chunk])) for i in range(0, episodes, chunk)]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _first(mask: np.ndarray) -> int:
+    hits = np.flatnonzero(mask)
+    return int(hits[0]) if len(hits) else -1
+
+
+def analyse(tr: dict) -> dict:
+    """The summary statistics of the module docstring."""
+    obs, lean = tr["obs"], tr["lean"]
+    held = obs[..., FORCE] >= 1.0
+    obj0, obj1, ee = obs[..., OBJ0_POS], obs[..., OBJ1_POS], obs[..., EE_POS]
+    axis_dist = np.linalg.norm(obj0[..., :2] - obj1[..., :2], axis=-1)
+    out = {"episodes": len(obs), "success": 0, "failure": 0, "neither": 0}
+    tip_held, tip_z, tip_dist = 0, [], []
+    rim, rim_force, delays = 0, [], []
+    grasp = {"success": [], "other": []}
+    for i in range(len(obs)):
+        s, f = _first(tr["success"][i]), _first(tr["failure"][i])
+        end = min(t for t in (s, f, HORIZON - 1) if t >= 0)
+        kind = "success" if s == end and s >= 0 else "failure" if f == end and f >= 0 \
+            else "neither"
+        out[kind] += 1
+        if kind == "failure":
+            t = _first((lean[i, :end + 1] > LEAN).any(-1))
+            t = end if t < 0 else t
+            if held[i, t]:
+                tip_held += 1
+                tip_z.append(obj0[i, t, 2])
+                tip_dist.append(axis_dist[i, t])
+        if kind == "neither" and obj0[i, end, 2] > ON_RIM:
+            rim += 1
+            rim_force.append(obs[i, :end + 1, FORCE].max())
+        gate = _first(held[i] & (tr["base"][i, :, 4] > 0) & (obj0[i, :, 2] > 0.06))
+        if gate >= 0:
+            let_go = _first(~held[i, gate:])
+            if let_go >= 0:
+                delays.append(let_go)
+        up = _first(held[i] & (obj0[i, :, 2] > obj0[i, 0, 2] + 0.02))
+        if up >= 0:
+            t = min(up + 2, end)
+            grasp["success" if kind == "success" else "other"].append(
+                np.linalg.norm(ee[i, t, :2] - obj0[i, t, :2]))
+
+    def med(x):
+        return round(float(np.median(x)), 4) if len(x) else None
+
+    out.update({
+        "failures_tipping_while_held": tip_held,
+        "object0_z_at_lean_median_m": med(tip_z),
+        "object0_axis_distance_at_lean_m": [round(float(q), 4) for q in
+                                            np.percentile(tip_dist, [10, 50, 90])]
+        if tip_dist else None,
+        "neither_on_rim": rim,
+        "neither_on_rim_peak_force_median_n": med(rim_force),
+        "release_delay_steps": {"median": med(delays), "min": int(min(delays)),
+                                "max": int(max(delays)), "n": len(delays)} if delays else None,
+        "grasp_offset_m": {k: {"median": med(v), "above_1cm": int(np.sum(np.array(v) > 0.01)),
+                               "n": len(v)} for k, v in grasp.items()},
+    })
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--task", default="cup_cup", choices=TASK_NAMES)
+    p.add_argument("--controller", default="default", choices=CONTROLLER_VARIANTS)
+    p.add_argument("--episodes", type=int, default=48)
+    p.add_argument("--noise", type=float, default=0.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--grip-force", type=float, default=0.0,
+                   help=f"finger force limit in N (0: the scene's {GRIP_FORCE:g} N)")
+    p.add_argument("--cone", default="", choices=["", "pyramidal", "elliptic"])
+    p.add_argument("--impratio", type=float, default=0.0)
+    p.add_argument("--out", default="")
+    args = p.parse_args(argv)
+    if args.episodes < 1 or args.noise < 0 or args.grip_force < 0 or args.impratio < 0:
+        p.error("--episodes must be positive; --noise, --grip-force, --impratio >= 0")
+    out = Path(args.out) if args.out else None
+    if out is not None and not out.parent.is_dir():
+        p.error(f"output folder {out.parent} does not exist")
+    core.load_model = _patched_loader(args.grip_force, args.cone, args.impratio)
+    res = analyse(record(args.task, args.controller, args.episodes, args.noise, args.seed))
+    doc = {**provenance.stamp(shlex.join(["python", "experiments/grasp_probe.py",
+                                          *(argv if argv is not None else sys.argv[1:])])),
+           "task": args.task, "controller": args.controller, "noise": args.noise,
+           "grip_force_n": args.grip_force or GRIP_FORCE, "cone": args.cone or "scene",
+           "impratio": args.impratio or "scene", **res}
+    print(json.dumps(res, indent=1))
+    if out is not None:
+        out.write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
