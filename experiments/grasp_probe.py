@@ -16,7 +16,8 @@ steps, with N(0, noise) added to every action, records every step and reads off:
 * the release delay: env steps from the first step the law starts opening while holding (the
   gate) to the step the fingers let go;
 * the grasp: object 0's xy offset from the grasp point two steps after it first rose held, for
-  the successes and the other episodes apart.
+  the successes and the other episodes apart;
+* throws: episodes in which object 0 moved more than `THROW` in one env step before the end.
 
 `--grip-force N` (the finger servo's force limit; also its gain, scaled from 20 N) and
 `--cone elliptic --impratio R` change the loaded scene for the run, to show what a different
@@ -52,6 +53,7 @@ HORIZON = 100
 LEAN = 0.2  # rad: a lean counted as the start of tipping
 ON_RIM = 0.12  # m: object 0's centre above this at the step limit (not in a cup, not down)
 GRIP_FORCE = 20.0  # N: the committed finger servo's squeeze
+THROW = 0.05  # m in one env step (0.06 s): faster than any commanded motion (0.024 m a step)
 
 
 def _patched_loader(grip_force: float, cone: str, impratio: float):
@@ -114,7 +116,7 @@ def analyse(tr: dict) -> dict:
     axis_dist = np.linalg.norm(obj0[..., :2] - obj1[..., :2], axis=-1)
     out = {"episodes": len(obs), "success": 0, "failure": 0, "neither": 0}
     tip_held, tip_z, tip_dist = 0, [], []
-    rim, rim_force, delays = 0, [], []
+    rim, rim_force, delays, thrown = 0, [], [], 0
     grasp = {"success": [], "other": []}
     for i in range(len(obs)):
         s, f = _first(tr["success"][i]), _first(tr["failure"][i])
@@ -132,6 +134,8 @@ def analyse(tr: dict) -> dict:
         if kind == "neither" and obj0[i, end, 2] > ON_RIM:
             rim += 1
             rim_force.append(obs[i, :end + 1, FORCE].max())
+        jumps = np.linalg.norm(np.diff(obj0[i, :end + 1], axis=0), axis=-1)
+        thrown += bool(np.any(jumps > THROW))
         gate = _first(held[i] & (tr["base"][i, :, 4] > 0) & (obj0[i, :, 2] > 0.06))
         if gate >= 0:
             let_go = _first(~held[i, gate:])
@@ -156,6 +160,7 @@ def analyse(tr: dict) -> dict:
         "neither_on_rim_peak_force_median_n": med(rim_force),
         "release_delay_steps": {"median": med(delays), "min": int(min(delays)),
                                 "max": int(max(delays)), "n": len(delays)} if delays else None,
+        "thrown": thrown,
         "grasp_offset_m": {k: {"median": med(v), "above_1cm": int(np.sum(np.array(v) > 0.01)),
                                "n": len(v)} for k, v in grasp.items()},
     })

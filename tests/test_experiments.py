@@ -328,17 +328,20 @@ def test_grasp_probe_reads_tipping_rims_release_and_grasp_off_a_trajectory():
     # episode 0: grasped 2 cm off the grasp point at step 10, lifted, let go 4 steps after its
     # gate opens at step 20, then succeeds at step 30
     obs[0, 10:24, FORCE] = 20.0
-    obs[0, 11:, OBJ0_POS.start + 2] = 0.2
+    rise = np.linspace(0.08, 0.2, 10)  # lifted at 1.3 cm a step
+    obs[0, 11:21, OBJ0_POS.start + 2], obs[0, 21:, OBJ0_POS.start + 2] = rise, 0.2
     obs[0, :, EE_POS.start] = 0.52
     base[0, 20:, 4] = 0.1
     success[0, 30:] = True
     # episode 1: held from step 10 on, leans past 0.2 rad at step 40 at 0.21 m, fails at 45
     obs[1, 10:, FORCE] = 20.0
-    obs[1, 11:, OBJ0_POS.start + 2] = 0.21
+    obs[1, 11:21, OBJ0_POS.start + 2], obs[1, 21:, OBJ0_POS.start + 2] = rise, 0.21
     lean[1, 40:, 1] = 0.5
     failure[1, 45:] = True
-    # episode 2: neither; object 0 left on a rim (0.17 m) after a 150 N push
-    obs[2, 11:, OBJ0_POS.start + 2] = 0.17
+    # episode 2: neither; object 0 left on a rim (0.17 m) after a 150 N push, thrown 10 cm
+    # sideways in one step at step 60 (and back at 61)
+    obs[2, 11:21, OBJ0_POS.start + 2], obs[2, 21:, OBJ0_POS.start + 2] = rise, 0.17
+    obs[2, 60, OBJ0_POS.start] += 0.1
     obs[2, 50, FORCE] = 150.0
     res = gp.analyse({"obs": obs, "lean": lean, "success": success, "failure": failure,
                       "base": base})
@@ -348,6 +351,7 @@ def test_grasp_probe_reads_tipping_rims_release_and_grasp_off_a_trajectory():
     assert res["object0_axis_distance_at_lean_m"][1] == pytest.approx(0.006, abs=1e-4)
     assert res["neither_on_rim"] == 1 and res["neither_on_rim_peak_force_median_n"] == 150.0
     assert res["release_delay_steps"] == {"median": 4.0, "min": 4, "max": 4, "n": 1}
+    assert res["thrown"] == 1
     assert res["grasp_offset_m"]["success"] == {"median": pytest.approx(0.02, abs=1e-4),
                                                 "above_1cm": 1, "n": 1}
     # episodes 1 and 2 (the push reads as holding, raised): neither off the grasp point
