@@ -1,7 +1,12 @@
 """Training configuration: frozen dataclasses, named presets, validation (no jax imports).
 
-`resolve(argv)` applies `preset=` first, then every other `key=value` override, then checks the
-result; any problem is a ValueError whose message is one line naming what is valid.
+Two kinds of settings: `TrainConfig` says what a run computes (saved in its `config.json` and
+fixed for its life); `Session` says how one session runs it (where its files go, progress,
+checkpoints, when to stop, which devices), none of which changes its results, so a resumed run
+may set it anew. Both take flat `key=value` arguments on the command line. `resolve_run(argv)`
+applies `preset=` first, then every other override, then checks the result; any problem is a
+ValueError whose message is one line naming what is valid. `resolve(argv)` is the same for
+argv without session settings.
 """
 
 import dataclasses
@@ -9,7 +14,7 @@ import math
 
 from ddpgwb_jax import tasks
 from ddpgwb_jax.agent import registry
-from ddpgwb_jax.cli import apply_overrides
+from ddpgwb_jax.cli import apply_overrides, field_names
 from ddpgwb_jax.names import CONTROLLER_VARIANTS
 
 OBS_KINDS = ("state", "image")
@@ -75,18 +80,6 @@ class TrainConfig:
     # Step the evaluation episodes of a period's actor in one batch with the next period's
     # training envs (same outcomes, fewer sequential steps); auto: on GPU/TPU, off on the CPU.
     eval_overlap: str = "auto"  # auto, on or off (obs=image always evaluates on its own)
-    # evaluations between checkpoints (and always at the end); 0: none, the run cannot be
-    # resumed, and one stopped by stop_after / stop_after_s ends with its final test
-    checkpoint_every: int = 10
-    stop_after: int = 0  # stop (checkpointed) after this many evaluations; 0: run to the end
-    # stop (checkpointed) before this many seconds of this session (compiling included): at
-    # the first period after which two more and a checkpoint might not fit (the final test is
-    # not split); 0: no limit
-    stop_after_s: float = 0.0
-    run_dir: str = ""  # where results go; default runs/<task>-<algo>-<time>
-    resume: str = ""  # a run directory to continue
-    progress: bool = True  # print a progress bar
-    devices: str = "all"  # local devices to shard the seeds over: "all" or a count
     demo_episodes: int = 500  # ddpgfd: successful base-controller episodes in the demo buffer
     demo_attempts: int = 2000  # ddpgfd: base-controller episodes run (at once) to find them
     demo_batch: int = 128  # ddpgfd: demo rows appended to the agent's batch_size rows (SPEC §4)
@@ -126,6 +119,28 @@ class TrainConfig:
         return min(self.agent.buffer_size, self.num_evals * self.steps_per_eval)
 
 
+@dataclasses.dataclass(frozen=True)
+class Session:
+    """How one session runs a run; none of it changes what the run computes."""
+
+    run_dir: str = ""  # where results go; default runs/<task>-<algo>-<time>
+    resume: str = ""  # a run directory to continue
+    progress: bool = True  # print a progress bar
+    # evaluations between checkpoints (and always at the end); 0: none, the run cannot be
+    # resumed, and one stopped by stop_after / stop_after_s ends with its final test
+    checkpoint_every: int = 10
+    stop_after: int = 0  # stop (checkpointed) after this many evaluations; 0: run to the end
+    # stop (checkpointed) before this many seconds of this session (compiling included): at
+    # the first period after which two more and a checkpoint might not fit (the final test is
+    # not split); 0: no limit
+    stop_after_s: float = 0.0
+    devices: str = "all"  # local devices to shard the seeds over: "all" or a count
+
+
+SESSION_KEYS = tuple(f.name for f in dataclasses.fields(Session))
+DEFAULT_SESSION = Session()
+
+
 _PRESETS = {
     "fast": {},
     # A GPU's preset: 200 envs per seed, stepped once before each phase of 200 updates (the same
@@ -162,8 +177,6 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if cfg.test_episodes % cfg.eval_episodes:
         raise ValueError(f"test_episodes ({cfg.test_episodes}) must be a multiple of eval_episodes "
                          f"({cfg.eval_episodes})")
-    if cfg.devices != "all" and not (cfg.devices.isdigit() and int(cfg.devices) > 0):
-        raise ValueError(f"devices must be 'all' or a positive count, got {cfg.devices!r}")
     if cfg.obs not in OBS_KINDS:
         raise ValueError(f"unknown obs {cfg.obs!r}; valid obs: {', '.join(OBS_KINDS)}")
     if cfg.eval_overlap not in OVERLAP:
@@ -176,12 +189,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
                              f"{', '.join(COMPUTE_DTYPES)}")
     if cfg.image_size < 8:
         raise ValueError(f"image_size must be at least 8, got {cfg.image_size}")
-    if cfg.checkpoint_every < 0:
-        raise ValueError(f"checkpoint_every must be >= 0 (0: no checkpoints), got "
-                         f"{cfg.checkpoint_every}")
-    if cfg.update_ratio <= 0 or cfg.stop_after < 0 or cfg.stop_after_s < 0 or cfg.seed < 0:
-        raise ValueError("update_ratio must be positive; stop_after, stop_after_s and seed must "
-                         "be >= 0")
+    if cfg.update_ratio <= 0 or cfg.seed < 0:
+        raise ValueError("update_ratio must be positive and seed >= 0")
     if cfg.agent.actor_delay < 0:
         raise ValueError(f"agent.actor_delay must be >= 0, got {cfg.agent.actor_delay}")
     if cfg.agent.residual_scale <= 0:
@@ -196,51 +205,88 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
-def resolve(argv: list[str]) -> TrainConfig:
-    """Builds the run's config from command-line `key=value` arguments.
+def validate_session(session: Session) -> Session:
+    """Checks a session's settings; raises ValueError (one line) on a bad value."""
+    if session.devices != "all" and not (session.devices.isdigit() and int(session.devices) > 0):
+        raise ValueError(f"devices must be 'all' or a positive count, got {session.devices!r}")
+    if session.checkpoint_every < 0:
+        raise ValueError(f"checkpoint_every must be >= 0 (0: no checkpoints), got "
+                         f"{session.checkpoint_every}")
+    if session.stop_after < 0 or session.stop_after_s < 0:
+        raise ValueError("stop_after and stop_after_s must be >= 0")
+    return session
+
+
+def session_overrides(argv: list[str]) -> list[str]:
+    """The arguments among argv that set a SESSION_KEYS setting."""
+    return [a for a in argv if a.partition("=")[0] in SESSION_KEYS]
+
+
+def _check_keys(argv: list[str]) -> None:
+    # one message naming every valid key, run and session settings alike
+    names = field_names(TrainConfig()) + list(SESSION_KEYS)
+    for arg in argv:
+        key, sep, _ = arg.partition("=")
+        if not sep or key not in names:
+            what = f"unknown key {key!r}" if sep else f"expected key=value, got {arg!r}"
+            raise ValueError(f"{what}; valid keys: {', '.join(names)}")
+
+
+def resolve_run(argv: list[str]) -> tuple[TrainConfig, Session]:
+    """Builds a run's config and this session's settings from command-line arguments.
 
     Args:
-      argv: e.g. `["task=stacking", "seeds=5", "agent.bc_lambda=0.02"]`.
+      argv: e.g. `["task=stacking", "seeds=5", "agent.bc_lambda=0.02", "progress=false"]`.
 
     Returns:
-      The validated config: the preset's values first, then the overrides.
+      (config, session), validated: the preset's values first, then the overrides.
 
     Raises:
       ValueError: for an unknown key, a bad value or an invalid combination.
     """
+    _check_keys(argv)
     presets = [a for a in argv if a.startswith("preset=")]
-    cfg = apply_overrides(TrainConfig(), presets)  # checks the value's type and the key
+    cfg = apply_overrides(TrainConfig(), presets)  # checks the value's type
     if cfg.preset not in PRESETS:
         raise ValueError(f"unknown preset {cfg.preset!r}; valid presets: {', '.join(PRESETS)}")
-    cfg = dataclasses.replace(cfg, **_PRESETS[cfg.preset])
-    cfg = apply_overrides(cfg, [a for a in argv if not a.startswith("preset=")])
-    return validate(cfg)
+    preset = _PRESETS[cfg.preset]
+    cfg = dataclasses.replace(cfg, **{k: v for k, v in preset.items() if k not in SESSION_KEYS})
+    session = Session(**{k: v for k, v in preset.items() if k in SESSION_KEYS})
+    rest = [a for a in argv if not a.startswith("preset=")]
+    mine = session_overrides(rest)
+    cfg = apply_overrides(cfg, [a for a in rest if a not in mine])
+    return validate(cfg), validate_session(apply_overrides(session, mine))
 
 
-# How one session runs a (resumed) run, not what it computes.
-SESSION_KEYS = ("progress", "stop_after", "stop_after_s")
-
-
-def session_overrides(argv: list[str]) -> list[str]:
-    """The arguments among argv that set SESSION_KEYS."""
-    return [a for a in argv if a.partition("=")[0] in SESSION_KEYS]
-
-
-def for_session(saved: TrainConfig, argv: list[str]) -> TrainConfig:
-    """A saved run's config for the session that resumes it.
-
-    It runs to the end (stop_after and stop_after_s 0) unless argv sets this session's own
-    stop; progress may change too.
+def resolve(argv: list[str]) -> TrainConfig:
+    """The run's config from arguments that hold no session setting (see `resolve_run`).
 
     Raises:
-      ValueError: argv sets anything beyond SESSION_KEYS.
+      ValueError: as `resolve_run`, and for a session setting (which `resolve_run` takes).
     """
-    others = [a for a in argv if a not in session_overrides(argv)]
+    mine = session_overrides(argv)
+    if mine:
+        raise ValueError(f"{mine[0]!r} is a session setting, not part of the run's config; "
+                         "resolve_run(argv) returns it with the config")
+    return resolve_run(argv)[0]
+
+
+def for_session(argv: list[str]) -> Session:
+    """The settings of a session that resumes a run (whose config is its saved one).
+
+    It runs to the end (stop_after and stop_after_s 0) unless argv sets this session's own
+    stop; progress, checkpoint_every and devices may change too.
+
+    Raises:
+      ValueError: argv sets a run setting, or a bad session value.
+    """
+    others = [a for a in argv if a not in session_overrides(argv)
+              or a.partition("=")[0] in ("run_dir", "resume")]
     if others:
+        free = [k for k in SESSION_KEYS if k not in ("run_dir", "resume")]
         raise ValueError(f"resume= continues a run with its saved config (only "
-                         f"{'=, '.join(SESSION_KEYS)}= may change); drop {others[0]!r}")
-    return validate(apply_overrides(dataclasses.replace(saved, stop_after=0, stop_after_s=0.0),
-                                    argv))
+                         f"{'=, '.join(free)}= may change); drop {others[0]!r}")
+    return validate_session(apply_overrides(Session(), argv))
 
 
 def to_dict(cfg: TrainConfig) -> dict:
@@ -248,8 +294,9 @@ def to_dict(cfg: TrainConfig) -> dict:
     return dataclasses.asdict(cfg)
 
 
-# keys of older saved configs that no longer change anything (dropped when read back)
-RETIRED = ("render_slots",)
+# keys of older saved configs that no longer change anything (dropped when read back), and
+# the session settings that older ones saved with the run's config
+RETIRED = ("render_slots", *SESSION_KEYS)
 
 
 def from_dict(data: dict) -> TrainConfig:

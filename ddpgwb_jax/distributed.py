@@ -93,21 +93,21 @@ def to_devices(tree, sharding):
     return jax.tree.map(put, tree)
 
 
-def seed_sharding(cfg) -> NamedSharding:
-    """Shards the leading seed axis over the local devices (all, or `cfg.devices` of them).
+def seed_sharding(cfg, devices: str = "all") -> NamedSharding:
+    """Shards the leading seed axis over the local devices (all, or `devices` of them).
 
     Seeds never interact, so each device runs its share of seeds with no communication. The
     device count used is the largest that divides the number of seeds. Under jax.distributed
     (several processes) the mesh spans every process's devices, which must divide the seeds.
     """
     if jax.process_count() > 1:
-        devices = jax.devices()
-        if cfg.seeds % len(devices):
-            raise ValueError(f"seeds ({cfg.seeds}) must be a multiple of the {len(devices)} "
+        every = jax.devices()
+        if cfg.seeds % len(every):
+            raise ValueError(f"seeds ({cfg.seeds}) must be a multiple of the {len(every)} "
                              f"devices of the {jax.process_count()} processes")
-        return NamedSharding(Mesh(np.array(devices), ("seed",)), PartitionSpec("seed"))
+        return NamedSharding(Mesh(np.array(every), ("seed",)), PartitionSpec("seed"))
     available = jax.local_devices()
-    wanted = len(available) if cfg.devices == "all" else min(int(cfg.devices), len(available))
+    wanted = len(available) if devices == "all" else min(int(devices), len(available))
     n = max(d for d in range(1, wanted + 1) if cfg.seeds % d == 0)
     return NamedSharding(Mesh(np.array(available[:n]), ("seed",)), PartitionSpec("seed"))
 

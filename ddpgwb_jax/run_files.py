@@ -55,9 +55,7 @@ def notice(on: bool):
 
 
 def progress_bar(cfg: TrainConfig, evals_done: int):
-    """The tqdm bar of env steps (rate and ETA), or None without progress."""
-    if not cfg.progress:
-        return None
+    """The tqdm bar of env steps (rate and ETA)."""
     from tqdm import tqdm
 
     return tqdm(total=cfg.num_evals * cfg.steps_per_eval, initial=evals_done * cfg.steps_per_eval,

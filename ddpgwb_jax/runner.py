@@ -18,7 +18,7 @@ import numpy as np
 from jax.sharding import NamedSharding
 
 from ddpgwb_jax import checkpoint, distributed, run_files
-from ddpgwb_jax.config import TrainConfig, to_dict
+from ddpgwb_jax.config import DEFAULT_SESSION, Session, TrainConfig, to_dict
 from ddpgwb_jax.distributed import seed_sharding
 from ddpgwb_jax.names import CUSTOM_PARTS_FILE, POLICY_FILE
 from ddpgwb_jax.training import PeriodRecord, Trainer, make_train, seed_keys
@@ -49,7 +49,7 @@ def programs(trainer: Trainer, shard: NamedSharding, keys: jax.Array):
 
 
 @dataclasses.dataclass
-class _Session:
+class _Book:
     """A run's bookkeeping across its sessions (what a checkpoint's meta carries)."""
 
     evals_done: int = 0
@@ -138,18 +138,18 @@ def _saved_form(trainer: Trainer, shard: NamedSharding, abstract):
 
 def _open(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, custom: list,
           main: bool, abstract, start):
-    """(state, session): restored from the checkpoint, or `start()` of a new run.
+    """(state, book): restored from the checkpoint, or `start()` of a new run.
 
     A new run's directory gets its config.json (and a note of parts passed in from Python).
     """
     metrics_path = run_dir / "metrics.jsonl"
     if resume:
         state, meta = checkpoint.restore(run_dir / CHECKPOINT, abstract)
-        session = _Session(meta["evals"], meta["wall_s"], meta["timings"],
-                           meta.get("command", command), [*meta.get("resumes", []), command])
+        book = _Book(meta["evals"], meta["wall_s"], meta["timings"],
+                     meta.get("command", command), [*meta.get("resumes", []), command])
         if main:
-            run_files.truncate_metrics(metrics_path, session.evals_done)
-        return state, session
+            run_files.truncate_metrics(metrics_path, book.evals_done)
+        return state, book
     if main:
         run_dir.mkdir(parents=True, exist_ok=True)
         metrics_path.unlink(missing_ok=True)  # of a start that died before its checkpoint
@@ -159,55 +159,57 @@ def _open(cfg: TrainConfig, run_dir: Path, resume: bool, command: str, custom: l
                 "passed_to_runner_run": custom,
                 "note": "not built from config.json; continue this run from Python with the "
                         "same ones: runner.run(cfg, run_dir, resume=True, ...)"})
-    return start(), _Session(command=command)
+    return start(), _Book(command=command)
 
 
 def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = "",
-        env=None, controllers=None) -> dict | None:
+        env=None, controllers=None, session: Session = DEFAULT_SESSION) -> dict | None:
     """Runs (or continues) a training run and writes its files.
 
     Args:
-      cfg: the resolved config.
+      cfg: the resolved config (what the run computes).
       run_dir: the run directory (created if new).
       resume: continue from `run_dir/checkpoint.msgpack`.
       command: the command line, recorded in the summary.
       env: replaces the task's env (tests use a toy env).
       controllers: replace the task's base controllers.
+      session: how this session runs it: progress, checkpoints, stops, devices.
 
     Returns:
-      The summary dict, or None when the run stopped early, checkpointed, at `cfg.stop_after`
-      evaluations or before `cfg.stop_after_s` seconds. With `cfg.checkpoint_every` 0 a run
-      that stops early is tested and summarised instead (the summary's `stopped_early`).
+      The summary dict, or None when the run stopped early, checkpointed, at
+      `session.stop_after` evaluations or before `session.stop_after_s` seconds. With
+      `session.checkpoint_every` 0 a run that stops early is tested and summarised instead
+      (the summary's `stopped_early`).
     """
     if resume:  # a damaged checkpoint is named before any work, not after the compile
         checkpoint.verify(run_dir / CHECKPOINT)
     main = distributed.is_main()  # only process 0 writes files
-    say = run_files.notice(cfg.progress and main)
+    say = run_files.notice(session.progress and main)
     say(f"building and compiling {cfg.task} {cfg.algo} x{cfg.seeds} seeds on "
         f"{distributed.card()} (minutes on a CPU the first time; cached after) ...")
     trainer = make_train(cfg, env, controllers)
-    shard = seed_sharding(cfg)  # every array below has the seed axis first
+    shard = seed_sharding(cfg, session.devices)  # every array below has the seed axis first
     keys = distributed.to_devices(seed_keys(cfg), shard)
     t0 = time.perf_counter()
     init_fn, eval_key_fn, abstract, learn_c, score_c = _compile(trainer, shard, keys)
     custom = [name for name, part in (("env", env), ("controllers", controllers))
               if part is not None]
     to_saved, saved_abstract, from_saved = _saved_form(trainer, shard, abstract)
-    state, session = _open(cfg, run_dir, resume, command, custom, main, saved_abstract,
-                           lambda: init_fn(keys))
+    state, book = _open(cfg, run_dir, resume, command, custom, main, saved_abstract,
+                        lambda: init_fn(keys))
     if resume:  # image runs render their frames again here
         state = from_saved(distributed.to_devices(state, shard))
     jax.block_until_ready(state)
-    session.timings["compile_s"] += time.perf_counter() - t0
+    book.timings["compile_s"] += time.perf_counter() - t0
     say(f"compiled in {time.perf_counter() - t0:.0f} s")
     evaluations = _Evaluations(trainer, shard, learn_c, score_c, eval_key_fn)
-    state = _periods(cfg, run_dir, state, session, evaluations, t0, main, to_saved)
-    if session.evals_done < cfg.num_evals and cfg.checkpoint_every > 0:
+    state = _periods(cfg, session, run_dir, state, book, evaluations, t0, main, to_saved)
+    if book.evals_done < cfg.num_evals and session.checkpoint_every > 0:
         return None
-    return _final_test(cfg, run_dir, trainer, state, session, score_c, shard, t0, main)
+    return _final_test(cfg, session, run_dir, trainer, state, book, score_c, shard, t0, main)
 
 
-def _periods(cfg: TrainConfig, run_dir: Path, state, session: _Session,
+def _periods(cfg: TrainConfig, session: Session, run_dir: Path, state, book: _Book,
              evaluations: _Evaluations, t0: float, main: bool, to_saved):
     """Trains period after period until the run's end or its stop; returns the state.
 
@@ -217,19 +219,19 @@ def _periods(cfg: TrainConfig, run_dir: Path, state, session: _Session,
     always have their rows.
     """
     metrics_path = run_dir / "metrics.jsonl"
-    stop = min(cfg.num_evals, cfg.stop_after) if cfg.stop_after else cfg.num_evals
+    stop = min(cfg.num_evals, session.stop_after) if session.stop_after else cfg.num_evals
     # checkpoint_every=0: no checkpoints (a state too big to save); a run stopped early then
     # ends like a finished one, with the final test of its best parameters so far
-    saving = cfg.checkpoint_every > 0
-    bar = run_files.progress_bar(cfg, session.evals_done) if main else None
-    rows_done = session.evals_done
+    saving = session.checkpoint_every > 0
+    bar = run_files.progress_bar(cfg, book.evals_done) if main and session.progress else None
+    rows_done = book.evals_done
 
     def write(rec: PeriodRecord) -> None:
         nonlocal rows_done
         rec = jax.block_until_ready(rec)  # the period's wall-clock ends with its results
         rows_done += 1
         rows = run_files.metric_rows(cfg, rec, rows_done,
-                                     session.elapsed + time.perf_counter() - t0)
+                                     book.elapsed + time.perf_counter() - t0)
         if main:
             with metrics_path.open("a") as f:
                 f.write("".join(json.dumps(r) + "\n" for r in rows))
@@ -242,23 +244,23 @@ def _periods(cfg: TrainConfig, run_dir: Path, state, session: _Session,
     since_ckpt = 0
     t_loop = time.perf_counter()
     t_period, period_s, save_s = t_loop, 0.0, 0.0
-    while session.evals_done < stop:
+    while book.evals_done < stop:
         state = evaluations.period(state, write)
-        session.evals_done += 1
+        book.evals_done += 1
         since_ckpt += 1
         if bar is not None:
             bar.update(cfg.steps_per_eval)
         now = time.perf_counter()
         period_s, t_period = now - t_period, now
-        if session.evals_done < stop and _out_of_time(cfg, now - t0, period_s, save_s):
-            stop = session.evals_done
-        if session.evals_done == stop or (saving and since_ckpt >= cfg.checkpoint_every):
+        if book.evals_done < stop and _out_of_time(session, now - t0, period_s, save_s):
+            stop = book.evals_done
+        if book.evals_done == stop or (saving and since_ckpt >= session.checkpoint_every):
             state = evaluations.finish(state, write)
-            session.timings["train_s"] += time.perf_counter() - t_loop
+            book.timings["train_s"] += time.perf_counter() - t_loop
             t_loop = time.perf_counter()
             if saving:
                 checkpoint.save(run_dir / CHECKPOINT, to_saved(state),
-                                session.meta(session.elapsed + time.perf_counter() - t0))
+                                book.meta(book.elapsed + time.perf_counter() - t0))
             since_ckpt = 0
             t_period = time.perf_counter()
             save_s = t_period - t_loop
@@ -267,37 +269,37 @@ def _periods(cfg: TrainConfig, run_dir: Path, state, session: _Session,
     return state
 
 
-def _final_test(cfg: TrainConfig, run_dir: Path, trainer: Trainer, state, session: _Session,
-                score_c, shard: NamedSharding, t0: float, main: bool) -> dict:
+def _final_test(cfg: TrainConfig, session: Session, run_dir: Path, trainer: Trainer, state,
+                book: _Book, score_c, shard: NamedSharding, t0: float, main: bool) -> dict:
     """The final test of every seed's best actor; writes the policy and summary.json."""
     t_test = time.perf_counter()
     test_keys = jax.jit(jax.vmap(trainer.test_keys), out_shardings=shard)(state)
     chunks = test_keys.shape[1]
-    run_files.notice(cfg.progress and main)(
+    run_files.notice(session.progress and main)(
         f"final test of the best parameters: {cfg.test_episodes} episodes per seed")
     sums = None
     for j in range(chunks):
         part = score_c(state.best_actor_params, test_keys[:, j])
         sums = part if sums is None else jax.tree.map(jnp.add, sums, part)
-        if cfg.progress and main:
+        if session.progress and main:
             jax.block_until_ready(sums)
             print(f"\r  test {(j + 1) * cfg.eval_episodes}/{cfg.test_episodes} episodes",
                   end="\n" if j + 1 == chunks else "", file=sys.stderr, flush=True)
     test = distributed.to_host(jax.vmap(trainer.test_record)(state, sums)._asdict())
-    session.timings["test_s"] += time.perf_counter() - t_test
-    wall = session.elapsed + time.perf_counter() - t0
-    summary = run_files.summary(cfg, test, session.timings, wall, session.command,
-                                shard.mesh.devices.size, session.evals_done)
-    if session.resumes:
-        summary["resumes"] = session.resumes
+    book.timings["test_s"] += time.perf_counter() - t_test
+    wall = book.elapsed + time.perf_counter() - t0
+    summary = run_files.summary(cfg, test, book.timings, wall, book.command,
+                                shard.mesh.devices.size, book.evals_done)
+    if book.resumes:
+        summary["resumes"] = book.resumes
     # the best actor of every seed, for `python -m ddpgwb_jax.evaluate policy=<run dir>`
     checkpoint.save(run_dir / POLICY_FILE, state.best_actor_params, {"seeds": cfg.seeds})
     if main:
         run_files.write_json(run_dir / "summary.json", summary)
     return summary
 
-def _out_of_time(cfg: TrainConfig, session_s: float, period_s: float, save_s: float) -> bool:
-    """Whether to stop now, before `cfg.stop_after_s` seconds of this session.
+def _out_of_time(session: Session, session_s: float, period_s: float, save_s: float) -> bool:
+    """Whether to stop now, before `session.stop_after_s` seconds of this session.
 
     It is time when two more periods (the next, and the evaluations still under way) and a
     checkpoint might end after the limit.
@@ -305,9 +307,9 @@ def _out_of_time(cfg: TrainConfig, session_s: float, period_s: float, save_s: fl
     Every process of a jax.distributed run takes process 0's answer, so all of them stop at the
     same period and save the checkpoint together.
     """
-    if not cfg.stop_after_s:
+    if not session.stop_after_s:
         return False
-    late = session_s + 2 * period_s + save_s > cfg.stop_after_s
+    late = session_s + 2 * period_s + save_s > session.stop_after_s
     if jax.process_count() > 1:
         from jax.experimental import multihost_utils
 

@@ -4,6 +4,10 @@
   python -m ddpgwb_jax.train preset=quick                     # a few minutes on a laptop CPU
   python -m ddpgwb_jax.train resume=runs/stacking-ddpgwb-20261213-230000
 
+Settings are of two kinds (`ddpgwb_jax/config.py`): what the run computes, saved in its
+`config.json`, and how this session runs it (`run_dir`, `resume`, `progress`,
+`checkpoint_every`, `stop_after`, `stop_after_s`, `devices`), which a resumed run may set anew.
+
 A run directory gets `config.json` (the resolved config), `metrics.jsonl` (one row per
 evaluation and seed), `checkpoint.msgpack` (the whole training state of every seed: parameters,
 optimiser states, targets, replay buffer, envs, counters and keys) and, at the end,
@@ -22,7 +26,14 @@ import tempfile  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from ddpgwb_jax.cli import HELP_WORDS, guarded  # noqa: E402
-from ddpgwb_jax.config import TrainConfig, for_session, from_dict, resolve  # noqa: E402
+from ddpgwb_jax.config import (  # noqa: E402
+    DEFAULT_SESSION,
+    Session,
+    TrainConfig,
+    for_session,
+    from_dict,
+    resolve_run,
+)
 from ddpgwb_jax.names import CUSTOM_PARTS_FILE  # noqa: E402
 
 # Files a run directory holds before its first checkpoint: a new start may replace them.
@@ -57,11 +68,12 @@ def _started_only(run_dir: Path) -> bool:
     return {p.name for p in run_dir.iterdir()} <= _REPLACEABLE
 
 
-def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, Path, bool]:
-    """Resolves the config and the run directory before any work.
+def parse_args(argv: list[str],
+               check_empty: bool = True) -> tuple[TrainConfig, Session, Path, bool]:
+    """Resolves the config, this session's settings and the run directory before any work.
 
     Returns:
-      (config, run directory, resuming).
+      (config, session, run directory, resuming).
 
     Raises:
       ValueError / FileNotFoundError / NotADirectoryError / PermissionError: one line saying
@@ -72,7 +84,7 @@ def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, 
     if resume:
         run_dir = Path(resume[-1])
         rest = [a for a in argv if not a.startswith("resume=")]
-        for_session(TrainConfig(), rest)  # a bad argument fails before the files are read
+        session = for_session(rest)  # a bad argument fails before the files are read
         if not (run_dir / "config.json").is_file():
             raise FileNotFoundError(f"not a run directory (no config.json): {run_dir}")
         summary = run_dir / "summary.json"
@@ -89,28 +101,28 @@ def parse_args(argv: list[str], check_empty: bool = True) -> tuple[TrainConfig, 
             raise ValueError(f"{run_dir} was trained with an env or base controllers passed to "
                              "runner.run, which the CLI cannot rebuild; resume it from Python with "
                              "the same ones (runner.run(cfg, run_dir, resume=True, ...))")
-        cfg = for_session(from_dict(json.loads((run_dir / "config.json").read_text())), rest)
+        cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
         _writable_dir(run_dir)  # the checkpoint itself is verified first thing by runner.run
-        return cfg, run_dir, True
-    cfg = resolve(argv)
+        return cfg, session, run_dir, True
+    cfg, session = resolve_run(argv)
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-    run_dir = Path(cfg.run_dir or f"runs/{cfg.task}-{cfg.algo}-{stamp}")
-    if cfg.run_dir and not run_dir.parent.exists():  # the default runs/ is created
+    run_dir = Path(session.run_dir or f"runs/{cfg.task}-{cfg.algo}-{stamp}")
+    if session.run_dir and not run_dir.parent.exists():  # the default runs/ is created
         raise FileNotFoundError(f"parent folder of run_dir does not exist: {run_dir.parent}")
     _writable_dir(run_dir)
     if check_empty and run_dir.exists() and not _started_only(run_dir):
         raise ValueError(f"run directory {run_dir} is not empty; pass resume={run_dir} to continue "
                          "it or another run_dir=")
-    return cfg, run_dir, False
+    return cfg, session, run_dir, False
 
 
-def check_host(cfg: TrainConfig) -> None:
+def check_host(cfg: TrainConfig, session: Session = DEFAULT_SESSION) -> None:
     """Checks what needs the backend (devices, the CPU's batch limit), before compiling."""
     import jax
 
-    if cfg.devices != "all" and int(cfg.devices) > jax.local_device_count():
-        raise ValueError(f"devices={cfg.devices}, but this host has {jax.local_device_count()} "
-                         f"{jax.default_backend()} device(s)")
+    if session.devices != "all" and int(session.devices) > jax.local_device_count():
+        raise ValueError(f"devices={session.devices}, but this host has "
+                         f"{jax.local_device_count()} {jax.default_backend()} device(s)")
     envs = cfg.num_envs * cfg.seeds
     if jax.default_backend() == "cpu" and envs > CPU_MAX_ENVS:
         raise ValueError(f"num_envs x seeds = {envs} envs in one MJX batch stall XLA:CPU (at most "
@@ -134,7 +146,10 @@ def usage() -> str:
         "  python -m ddpgwb_jax.train task=cup_cup seeds=5 preset=wide   # a GPU",
         "  python -m ddpgwb_jax.train resume=runs/stacking-ddpgwb-20261213-230000", "",
         "presets (applied first, then the other settings):", *presets, "",
-        "settings (key=default  description):", *settings_help(TrainConfig())])
+        "what the run computes (key=default  description; saved in config.json):",
+        *settings_help(TrainConfig()), "",
+        "how this session runs it (a resumed run may set these anew):",
+        *settings_help(Session())])
 
 
 def _main(argv: list[str]) -> int:
@@ -145,16 +160,16 @@ def _main(argv: list[str]) -> int:
 
     main_process = not distributed.maybe_initialize() or distributed.is_main()
     try:
-        cfg, run_dir, resuming = parse_args(argv, check_empty=main_process)
+        cfg, session, run_dir, resuming = parse_args(argv, check_empty=main_process)
     except Finished as done:
         print(done)
         return 0
-    check_host(cfg)
+    check_host(cfg, session)
     from ddpgwb_jax import checkpoint
     from ddpgwb_jax.runner import CHECKPOINT, run
 
     command = "python -m ddpgwb_jax.train " + " ".join(argv)
-    summary = run(cfg, run_dir, resume=resuming, command=command)
+    summary = run(cfg, run_dir, resume=resuming, command=command, session=session)
     if summary is None:
         done = checkpoint.read_meta(run_dir / CHECKPOINT)["evals"]
         print(f"stopped after {done} of {cfg.num_evals} evaluations; continue with "

@@ -146,7 +146,7 @@ def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = ()
     run's files, without its checkpoint, are copied into the cell's folder.
     """
     from ddpgwb_jax import runner
-    from ddpgwb_jax.config import for_session, from_dict, resolve, session_overrides, to_dict
+    from ddpgwb_jax.config import for_session, from_dict, resolve_run, session_overrides, to_dict
 
     kept = live_run_dir(cell, first, count)
     run_dir = live_run_dir(cell, first, count, work_dir)
@@ -154,15 +154,15 @@ def run_training(cell: Cell, first: int, count: int, extra: tuple[str, ...] = ()
             f"progress={str(progress).lower()}"]
     command = "python -m ddpgwb_jax.train " + " ".join(argv)
     resume = resumable_from(run_dir) > 0
-    cfg = resolve(argv)
+    cfg, session = resolve_run(argv)
     if resume:  # the saved config, with this call's session settings (stop, progress)
-        saved = from_dict(json.loads((run_dir / "config.json").read_text()))
-        cfg = for_session(saved, session_overrides(argv))
+        cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
+        session = for_session(session_overrides(argv))
     else:
         if run_dir.exists():
             shutil.rmtree(run_dir)  # a run that died before its first checkpoint
     summary = runner.run(cfg, run_dir, resume=resume, command=command, env=env,
-                         controllers=controllers)
+                         controllers=controllers, session=session)
     if summary is None:
         return  # stopped early (stop_after, stop_after_s): resumed next time
     if "stopped_early" in summary:  # checkpoint_every=0: not a result, and nothing to resume
@@ -194,9 +194,9 @@ def write_seed_results(cell: Cell, run_dir: Path, cfg: dict, summary: dict, comm
         _write(cell.result(s["seed"]), {**meta, "seed": s["seed"], "test": s, "curve": curve})
 
 
-# settings that change how a run is made, not what it computes
-RUN_ONLY = ("run_dir", "resume", "progress", "checkpoint_every", "stop_after", "stop_after_s",
-            "devices", "eval_overlap")
+# a config setting that changes how a run is made, not what it computes (the session's own
+# settings are not in config.json at all)
+RUN_ONLY = ("eval_overlap",)
 
 
 def import_run(cell: Cell, run_dir: Path) -> list[int]:
@@ -205,7 +205,7 @@ def import_run(cell: Cell, run_dir: Path) -> list[int]:
     The run's config must equal the cell's (same task, overrides and seeds) up to RUN_ONLY.
     Returns the seeds written. Raises ValueError when it does not match or has not finished.
     """
-    from ddpgwb_jax.config import from_dict, resolve, to_dict
+    from ddpgwb_jax.config import from_dict, resolve_run, to_dict
 
     for name in ("config.json", "summary.json", "metrics.jsonl"):
         if not (run_dir / name).is_file():
@@ -221,8 +221,9 @@ def import_run(cell: Cell, run_dir: Path) -> list[int]:
 
     # A setting added after the run was made takes its default, as it would on resume.
     saved = as_saved(from_dict(json.loads((run_dir / "config.json").read_text())))
-    want = as_saved(resolve(
-        [f"task={cell.task}", *cell.overrides, f"seed={saved['seed']}", f"seeds={saved['seeds']}"]))
+    want = as_saved(resolve_run(
+        [f"task={cell.task}", *cell.overrides, f"seed={saved['seed']}",
+         f"seeds={saved['seeds']}"])[0])
     diff = [k for k in want if k not in RUN_ONLY and want[k] != saved.get(k)]
     if diff:
         raise ValueError(f"{run_dir} differs from {cell.experiment}/{cell.task}/{cell.method} in "
@@ -413,9 +414,9 @@ def main(default: str, argv: list[str] | None = None) -> int:
             if not cells:
                 raise ValueError(f"no cell has method {args.methods!r}")
         if args.set:
-            from ddpgwb_jax.config import resolve
+            from ddpgwb_jax.config import resolve_run
 
-            resolve(list(args.set))  # a bad override fails here, before any run
+            resolve_run(list(args.set))  # a bad override fails here, before any run
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -23,16 +23,18 @@ from pathlib import Path  # noqa: E402
 import jax  # noqa: E402
 
 from ddpgwb_jax import distributed  # noqa: E402
+from ddpgwb_jax.config import Session  # noqa: E402
 from ddpgwb_jax.runner import run  # noqa: E402
 from tests.test_train import CFG, CONTROLLERS  # noqa: E402
 from tests.toy_env import ToyEnv  # noqa: E402
 
-RUN_CFG = dataclasses.replace(CFG, seeds=4, total_steps=400, checkpoint_every=1)  # one period
+RUN_CFG = dataclasses.replace(CFG, seeds=4, total_steps=400)  # one period
+SESSION = Session(progress=False, checkpoint_every=1)
 
 
 def main(out: Path) -> None:
     distributed.maybe_initialize()
-    run(RUN_CFG, out, env=ToyEnv(), controllers=CONTROLLERS)
+    run(RUN_CFG, out, env=ToyEnv(), controllers=CONTROLLERS, session=SESSION)
     print(json.dumps({"process": jax.process_index(), "processes": jax.process_count(),
                       "devices": jax.device_count(), "local": jax.local_device_count()}))
 

@@ -19,6 +19,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ddpgwb_jax import checkpoint  # noqa: E402
+from ddpgwb_jax.config import Session  # noqa: E402
 from ddpgwb_jax.runner import run, seed_sharding  # noqa: E402
 from ddpgwb_jax.training import make_train, seed_keys  # noqa: E402
 from tests.test_train import CFG, CONTROLLERS  # noqa: E402
@@ -26,14 +27,14 @@ from tests.toy_env import ToyEnv  # noqa: E402
 
 
 def main(out: Path) -> None:
-    cfg = dataclasses.replace(CFG, seeds=4, stop_after=1, checkpoint_every=1)
+    cfg = dataclasses.replace(CFG, seeds=4)
     states, used = {}, {}
     template = jax.eval_shape(jax.vmap(make_train(cfg, ToyEnv(), CONTROLLERS).init),
                               seed_keys(cfg))
     for devices in ("all", "1"):
-        c = dataclasses.replace(cfg, devices=devices)
-        used[devices] = int(seed_sharding(c).mesh.devices.size)
-        run(c, out / devices, env=ToyEnv(), controllers=CONTROLLERS)
+        session = Session(progress=False, stop_after=1, checkpoint_every=1, devices=devices)
+        used[devices] = int(seed_sharding(cfg, devices).mesh.devices.size)
+        run(cfg, out / devices, env=ToyEnv(), controllers=CONTROLLERS, session=session)
         states[devices], _ = checkpoint.restore(out / devices / "checkpoint.msgpack", template)
     diff = max(float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
                for a, b in zip(jax.tree.leaves(states["all"].agent),

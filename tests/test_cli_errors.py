@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from ddpgwb_jax import checkpoint
-from ddpgwb_jax.config import TrainConfig, resolve, to_dict
+from ddpgwb_jax.config import TrainConfig, resolve, resolve_run, to_dict
 from ddpgwb_jax.evaluate import main as evaluate_main
 from ddpgwb_jax.names import POLICY_FILE
 from ddpgwb_jax.train import Finished, check_host, parse_args
@@ -46,7 +46,7 @@ def test_cpu_refuses_a_batch_that_stalls_xla():
 
 def test_more_devices_than_the_host_has_is_an_error():
     with pytest.raises(ValueError, match="devices=64, but this host has 1"):
-        check_host(resolve(["devices=64"]))
+        check_host(*resolve_run(["devices=64"]))
 
 
 def test_integers_accept_whole_number_literals():
@@ -82,7 +82,7 @@ def test_a_damaged_checkpoint_is_named_before_any_work(tmp_path, capsys):
 
 def test_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path, capsys):
     run_dir = _run_dir(tmp_path / "r", metrics_jsonl='{"eval": 1}\n')
-    cfg, got, resuming = parse_args([f"run_dir={run_dir}"])
+    cfg, session, got, resuming = parse_args([f"run_dir={run_dir}"])
     assert got == run_dir and not resuming  # the same command starts it again
     _one_line_error(capsys, train_main([f"resume={run_dir}"]),
                     "no checkpoint", "start it again with its original command")

@@ -273,10 +273,11 @@ def test_residual_probe_reads_the_correction_from_a_checkpoint(tmp_path, actor_d
     import residual_probe
 
     from ddpgwb_jax import runner
-    from ddpgwb_jax.config import resolve
+    from ddpgwb_jax.config import resolve_run
 
-    cfg = resolve([*TINY, "algo=residual", "stop_after=1", f"agent.actor_delay={actor_delay}"])
-    runner.run(cfg, tmp_path, env=ToyEnv(), controllers=CONTROLLERS)
+    cfg, session = resolve_run([*TINY, "algo=residual", "stop_after=1", "progress=false",
+                                f"agent.actor_delay={actor_delay}"])
+    runner.run(cfg, tmp_path, env=ToyEnv(), controllers=CONTROLLERS, session=session)
     custom = json.loads((tmp_path / "custom_parts.json").read_text())  # the CLI won't resume it
     assert custom["passed_to_runner_run"] == ["env", "controllers"]
     _, stats = residual_probe.corrections(tmp_path, last=50, env=ToyEnv(),

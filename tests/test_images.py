@@ -268,13 +268,14 @@ def test_a_resumed_image_run_renders_its_frames_again_and_equals_the_uninterrupt
     """The checkpoint leaves every frame out; the resumed run renders them from the kept qpos."""
     from ddpgwb_jax.runner import CHECKPOINT, run
 
-    cfg = config.resolve(["obs=image", "image_size=8", "num_envs=2", "collect_steps=2",
-                          "total_steps=48", "eval_every=16", "eval_episodes=2",
-                          "test_episodes=2", "agent.batch_size=8", "agent.hidden=16",
-                          "episode_length=6", "warmup_ramp=false", "checkpoint_every=1",
-                          "progress=false", "seeds=2"])
-    full = run(cfg, tmp_path / "full")
-    assert run(dataclasses.replace(cfg, stop_after=2), tmp_path / "part") is None
+    cfg, session = config.resolve_run([
+        "obs=image", "image_size=8", "num_envs=2", "collect_steps=2", "total_steps=48",
+        "eval_every=16", "eval_episodes=2", "test_episodes=2", "agent.batch_size=8",
+        "agent.hidden=16", "episode_length=6", "warmup_ramp=false", "checkpoint_every=1",
+        "progress=false", "seeds=2"])
+    full = run(cfg, tmp_path / "full", session=session)
+    assert run(cfg, tmp_path / "part",
+               session=dataclasses.replace(session, stop_after=2)) is None
     ts = jax.eval_shape(jax.vmap(make_train(cfg).init), seed_keys(cfg))
     nbytes = lambda tree: sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(tree))  # noqa: E731
     frames = nbytes([ts.frames, ts.replay.head, ts.replay.last, ts.replay.replay.data.frames])

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ddpgwb_jax.config import AgentConfig, TrainConfig
+from ddpgwb_jax.config import AgentConfig, Session, TrainConfig
 from ddpgwb_jax.runner import run
 from ddpgwb_jax.training import make_train, seed_keys
 from tests.toy_env import ToyEnv
@@ -19,9 +19,14 @@ from tests.toy_env import ToyEnv
 CONTROLLERS = [lambda obs: jnp.array([0.3])]
 CFG = TrainConfig(
     total_steps=2400, num_envs=8, collect_steps=5, eval_every=400, eval_episodes=50,
-    test_episodes=200, progress=False,
+    test_episodes=200,
     agent=AgentConfig(batch_size=64, hidden=32, epsilon_decay=1e-3),
 )
+
+
+def quiet(**kw) -> Session:
+    """A session without a progress bar (tests print nothing)."""
+    return Session(progress=False, **kw)
 
 
 @functools.lru_cache(maxsize=None)
@@ -80,13 +85,14 @@ def test_a_seed_in_a_vmapped_batch_equals_the_seed_run_alone():
 
 @pytest.mark.slow
 def test_resumed_run_equals_the_uninterrupted_run(tmp_path):
-    cfg = dataclasses.replace(CFG, seeds=2, checkpoint_every=1)
-    full = run(cfg, tmp_path / "full", env=ToyEnv(), controllers=CONTROLLERS)
-    stopped = run(dataclasses.replace(cfg, stop_after=2), tmp_path / "part", env=ToyEnv(),
-                  controllers=CONTROLLERS, command="first")
+    cfg = dataclasses.replace(CFG, seeds=2)
+    every = quiet(checkpoint_every=1)
+    full = run(cfg, tmp_path / "full", env=ToyEnv(), controllers=CONTROLLERS, session=every)
+    stopped = run(cfg, tmp_path / "part", env=ToyEnv(), controllers=CONTROLLERS,
+                  command="first", session=quiet(checkpoint_every=1, stop_after=2))
     assert stopped is None and not (tmp_path / "part" / "summary.json").exists()
     resumed = run(cfg, tmp_path / "part", resume=True, env=ToyEnv(), controllers=CONTROLLERS,
-                  command="second")
+                  command="second", session=every)
     for a, b in zip(full["seeds"], resumed["seeds"], strict=True):
         assert {k: v for k, v in a.items() if k != "wall_s"} == \
                {k: v for k, v in b.items() if k != "wall_s"}
@@ -107,25 +113,28 @@ def test_resumed_run_equals_the_uninterrupted_run(tmp_path):
 def test_a_time_limit_stops_checkpointed_and_each_session_has_its_own(tmp_path):
     from ddpgwb_jax import checkpoint
 
-    cfg = dataclasses.replace(CFG, checkpoint_every=100)  # no periodic checkpoints
-    late = dataclasses.replace(cfg, stop_after_s=1e-9)  # past already after the first period
+    cfg = CFG
+    rare = quiet(checkpoint_every=100)  # no periodic checkpoints
+    late = quiet(checkpoint_every=100, stop_after_s=1e-9)  # past after the first period
     ckpt = tmp_path / "part" / "checkpoint.msgpack"
-    assert run(late, tmp_path / "part", env=ToyEnv(), controllers=CONTROLLERS) is None
+    assert run(cfg, tmp_path / "part", env=ToyEnv(), controllers=CONTROLLERS,
+               session=late) is None
     assert checkpoint.read_meta(ckpt)["evals"] == 1
-    assert run(late, tmp_path / "part", resume=True, env=ToyEnv(),
-               controllers=CONTROLLERS) is None
+    assert run(cfg, tmp_path / "part", resume=True, env=ToyEnv(),
+               controllers=CONTROLLERS, session=late) is None
     assert checkpoint.read_meta(ckpt)["evals"] == 2  # a resumed session's clock starts anew
-    roomy = dataclasses.replace(cfg, stop_after_s=1e6)
-    resumed = run(roomy, tmp_path / "part", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
-    full = run(cfg, tmp_path / "full", env=ToyEnv(), controllers=CONTROLLERS)
+    roomy = quiet(checkpoint_every=100, stop_after_s=1e6)
+    resumed = run(cfg, tmp_path / "part", resume=True, env=ToyEnv(), controllers=CONTROLLERS,
+                  session=roomy)
+    full = run(cfg, tmp_path / "full", env=ToyEnv(), controllers=CONTROLLERS, session=rare)
     for a, b in zip(full["seeds"], resumed["seeds"], strict=True):
         assert {k: v for k, v in a.items() if k != "wall_s"} == \
                {k: v for k, v in b.items() if k != "wall_s"}
 
 
 def test_without_checkpoints_a_stopped_run_is_tested_on_its_best_so_far(tmp_path):
-    cfg = dataclasses.replace(CFG, checkpoint_every=0, stop_after=2)
-    summary = run(cfg, tmp_path / "r", env=ToyEnv(), controllers=CONTROLLERS)
+    summary = run(CFG, tmp_path / "r", env=ToyEnv(), controllers=CONTROLLERS,
+                  session=quiet(checkpoint_every=0, stop_after=2))
     assert not (tmp_path / "r" / "checkpoint.msgpack").exists()
     assert summary["stopped_early"] == {"evaluations": 2, "of": CFG.num_evals,
                                         "planned_env_steps_per_seed": CFG.total_steps}
@@ -150,11 +159,12 @@ def test_the_warm_up_ramp_limits_early_updates():
 
 
 def test_restore_refuses_a_checkpoint_of_another_config(tmp_path):
-    cfg = dataclasses.replace(CFG, stop_after=1, checkpoint_every=1)
-    run(cfg, tmp_path / "r", env=ToyEnv(), controllers=CONTROLLERS)
-    other = dataclasses.replace(cfg, num_envs=4)
+    once = quiet(stop_after=1, checkpoint_every=1)
+    run(CFG, tmp_path / "r", env=ToyEnv(), controllers=CONTROLLERS, session=once)
+    other = dataclasses.replace(CFG, num_envs=4)
     with pytest.raises(ValueError, match="does not match this config"):
-        run(other, tmp_path / "r", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
+        run(other, tmp_path / "r", resume=True, env=ToyEnv(), controllers=CONTROLLERS,
+            session=once)
     # the header alone gives the meta that a full restore gives
     from ddpgwb_jax import checkpoint
 
@@ -175,16 +185,18 @@ def test_overlapped_evaluation_writes_the_rows_of_separate_evaluations(
     """eval_overlap=on steps each period's test episodes with later periods' training envs;
     the learning curve, best actor and final test are those of evaluating after each period,
     also across checkpoints (where the evaluations under way finish on their own) and a resume."""
-    cfg = dataclasses.replace(CFG, seeds=2, checkpoint_every=checkpoint_every,
-                              eval_every=eval_every, total_steps=periods * eval_every)
+    cfg = dataclasses.replace(CFG, seeds=2, eval_every=eval_every,
+                              total_steps=periods * eval_every)
+    saving = quiet(checkpoint_every=checkpoint_every)
     off = run(dataclasses.replace(cfg, eval_overlap="off"), tmp_path / "off", env=ToyEnv(),
-              controllers=CONTROLLERS)
+              controllers=CONTROLLERS, session=saving)
     on = dataclasses.replace(cfg, eval_overlap="on")
     trainer = make_train(on, ToyEnv(), CONTROLLERS)
     assert trainer.overlap and trainer.eval_slots == (1 if eval_every == 400 else 2)
-    assert run(dataclasses.replace(on, stop_after=3), tmp_path / "on", env=ToyEnv(),
-               controllers=CONTROLLERS) is None
-    resumed = run(on, tmp_path / "on", resume=True, env=ToyEnv(), controllers=CONTROLLERS)
+    assert run(on, tmp_path / "on", env=ToyEnv(), controllers=CONTROLLERS,
+               session=quiet(checkpoint_every=checkpoint_every, stop_after=3)) is None
+    resumed = run(on, tmp_path / "on", resume=True, env=ToyEnv(), controllers=CONTROLLERS,
+                  session=saving)
     assert [{k: v for k, v in s.items() if k != "wall_s"} for s in off["seeds"]] == \
            [{k: v for k, v in s.items() if k != "wall_s"} for s in resumed["seeds"]]
 
@@ -205,7 +217,7 @@ def test_a_state_too_big_for_the_device_fails_before_any_work(tmp_path, monkeypa
     monkeypatch.setattr(distributed, "device_bytes_limit", lambda: 10_000)
     with pytest.raises(ValueError, match=r"the training state needs 0\.0 GB per device, more "
                                          r"than the 0\.0 GB JAX may use"):
-        run(CFG, tmp_path / "r", env=ToyEnv(), controllers=CONTROLLERS)
+        run(CFG, tmp_path / "r", env=ToyEnv(), controllers=CONTROLLERS, session=quiet())
     assert not (tmp_path / "r").exists()
     # the CLI: one line, exit 2, no run directory
     assert main(["preset=quick", f"run_dir={tmp_path / 'q'}", "progress=false"]) == 2

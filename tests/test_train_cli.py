@@ -1,6 +1,5 @@
 """The train CLI: presets, typed dotted overrides, and one-line errors before any work."""
 
-import dataclasses
 import json
 import subprocess
 import sys
@@ -10,7 +9,15 @@ import numpy as np
 import pytest
 
 from ddpgwb_jax import checkpoint
-from ddpgwb_jax.config import AgentConfig, TrainConfig, from_dict, resolve, to_dict
+from ddpgwb_jax.config import (
+    AgentConfig,
+    Session,
+    TrainConfig,
+    from_dict,
+    resolve,
+    resolve_run,
+    to_dict,
+)
 from ddpgwb_jax.train import parse_args
 
 
@@ -25,6 +32,22 @@ def test_preset_first_then_overrides_whatever_the_order():
     assert from_dict({**json.loads(json.dumps(to_dict(cfg))), "render_slots": 16}) == cfg
     with pytest.raises(TypeError):  # any other unknown key is an error
         from_dict({**to_dict(cfg), "render_slot": 16})
+    # configs saved when they also held the session's settings read back without them
+    assert from_dict({**json.loads(json.dumps(to_dict(cfg))), "progress": False,
+                      "stop_after": 3, "devices": "all"}) == cfg
+
+
+def test_session_settings_are_apart_from_the_run_config():
+    cfg, session = resolve_run(["task=cup_cup", "progress=false", "stop_after=2",
+                                "checkpoint_every=3", "devices=1", "run_dir=runs/x"])
+    assert cfg == resolve(["task=cup_cup"])  # nothing of the session in what the run computes
+    assert session == Session(run_dir="runs/x", progress=False, checkpoint_every=3,
+                              stop_after=2, devices="1")
+    assert "progress" not in to_dict(cfg) and "checkpoint_every" not in to_dict(cfg)
+    # a preset may set session defaults too (quick checkpoints every 2 evaluations)
+    assert resolve_run(["preset=quick"])[1].checkpoint_every == 2
+    with pytest.raises(ValueError, match="'progress=false' is a session setting"):
+        resolve(["progress=false"])
 
 
 def test_derived_sizes_follow_the_paper_schedule():
@@ -56,6 +79,9 @@ def test_derived_sizes_follow_the_paper_schedule():
         (["stacking"], "expected key=value"),
         (["eval_overlap=maybe"], "unknown eval_overlap 'maybe'; valid: auto, on, off"),
         (["checkpoint_every=-1"], r"checkpoint_every must be >= 0 \(0: no checkpoints\)"),
+        (["devices=two"], "devices must be 'all' or a positive count"),
+        (["stop_after=-1"], "stop_after and stop_after_s must be >= 0"),
+        (["progres=false"], "unknown key 'progres'; valid keys: .*progress, checkpoint_every"),
         (["agent.net_dtype=half"], "unknown agent.net_dtype 'half'; valid: float32, bfloat16"),
         (["obs=image", "agent.image_dtype=float16"],
          "unknown agent.image_dtype 'float16'; valid: float32, bfloat16"),
@@ -63,7 +89,7 @@ def test_derived_sizes_follow_the_paper_schedule():
 )
 def test_bad_arguments_name_the_valid_choices(argv, message):
     with pytest.raises(ValueError, match=message):
-        resolve(argv)
+        resolve_run(argv)
 
 
 def test_run_directories_are_checked(tmp_path):
@@ -78,17 +104,21 @@ def test_run_directories_are_checked(tmp_path):
         (tmp_path / "r" / "config.json").write_text(json.dumps(to_dict(TrainConfig())))
         checkpoint.save(tmp_path / "r" / "checkpoint.msgpack", {"x": np.zeros(3)}, {"evals": 1})
         parse_args([f"resume={tmp_path / 'r'}", "seeds=3"])
-    cfg, run_dir, resuming = parse_args([f"resume={tmp_path / 'r'}", "progress=false"])
-    assert resuming and run_dir == tmp_path / "r" and cfg.progress is False
+    with pytest.raises(ValueError, match="continues a run with its saved config"):
+        parse_args([f"resume={tmp_path / 'r'}", f"run_dir={tmp_path / 'other'}"])
+    cfg, session, run_dir, resuming = parse_args([f"resume={tmp_path / 'r'}", "progress=false",
+                                                  "checkpoint_every=2"])
+    assert resuming and run_dir == tmp_path / "r" and cfg == TrainConfig()
+    assert session.progress is False and session.checkpoint_every == 2
     # a run split with stop_after= or stop_after_s=: resuming goes to the end, or to this
-    # session's own stop
-    saved = dataclasses.replace(TrainConfig(), stop_after=2, stop_after_s=500.0)
-    (tmp_path / "r" / "config.json").write_text(json.dumps(to_dict(saved)))
-    cfg = parse_args([f"resume={tmp_path / 'r'}"])[0]
-    assert cfg.stop_after == 0 and cfg.stop_after_s == 0
-    assert parse_args([f"resume={tmp_path / 'r'}", "stop_after=5"])[0].stop_after == 5
-    assert parse_args([f"resume={tmp_path / 'r'}", "stop_after_s=90"])[0].stop_after_s == 90
-    with pytest.raises(ValueError, match="stop_after_s and seed must be >= 0"):
+    # session's own stop (an older config.json that saved its stop changes nothing)
+    saved = {**to_dict(TrainConfig()), "stop_after": 2, "stop_after_s": 500.0}
+    (tmp_path / "r" / "config.json").write_text(json.dumps(saved))
+    session = parse_args([f"resume={tmp_path / 'r'}"])[1]
+    assert session.stop_after == 0 and session.stop_after_s == 0
+    assert parse_args([f"resume={tmp_path / 'r'}", "stop_after=5"])[1].stop_after == 5
+    assert parse_args([f"resume={tmp_path / 'r'}", "stop_after_s=90"])[1].stop_after_s == 90
+    with pytest.raises(ValueError, match="stop_after and stop_after_s must be >= 0"):
         parse_args([f"resume={tmp_path / 'r'}", "stop_after_s=-1"])
     # a run trained with controllers passed to runner.run: the CLI would rebuild other ones
     (tmp_path / "r" / "custom_parts.json").write_text("{}")
@@ -98,7 +128,7 @@ def test_run_directories_are_checked(tmp_path):
 
 def test_default_run_directory_needs_no_existing_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # a fresh checkout has no runs/ yet
-    cfg, run_dir, resuming = parse_args(["preset=quick"])
+    cfg, session, run_dir, resuming = parse_args(["preset=quick"])
     assert run_dir.parent == Path("runs") and not resuming
     with pytest.raises(FileNotFoundError, match="parent folder of run_dir does not exist"):
         parse_args(["run_dir=missing/run"])
