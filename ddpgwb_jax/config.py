@@ -47,6 +47,9 @@ class AgentConfig:
     # alone until then; for Residual RL the executed policy stays the base controller)
     actor_delay: int = 0
     residual_scale: float = 1.0  # Residual RL: the executed action is base + scale * residual
+    # Residual RL: weight of the mean squared residual against the mean Q in the actor loss
+    # (the action_l2 penalty of the DDPG + HER that residual policy learning was built on)
+    residual_l2: float = 1.0
     # Network inputs (not in the paper, which feeds the raw 20-D state; false/false gives that):
     obs_norm: bool = True  # scale the state inputs by the env's fixed centre and spread
     rel_features: bool = True  # also feed the env's hand-to-object, object-to-target offsets
@@ -195,6 +198,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"agent.actor_delay must be >= 0, got {cfg.agent.actor_delay}")
     if cfg.agent.residual_scale <= 0:
         raise ValueError(f"agent.residual_scale must be positive, got {cfg.agent.residual_scale}")
+    if cfg.agent.residual_l2 < 0:
+        raise ValueError(f"agent.residual_l2 must be >= 0, got {cfg.agent.residual_l2}")
     a = cfg.agent
     if a.batch_size < 1 or a.buffer_size < a.batch_size or a.hidden < 1:
         raise ValueError("agent.batch_size and agent.hidden must be positive and "

@@ -216,3 +216,26 @@ def test_residual_scale_scales_the_correction_not_the_noise(key):
     np.testing.assert_allclose(executed, np.clip(b + 0.25 * stored, -1, 1), atol=1e-6)
     noise = np.asarray(executed - (b + 0.25 * mu))  # no clipping at these sizes
     assert 0.07 < noise.std() < 0.13
+
+
+def test_the_residual_penalty_keeps_the_correction_small(key):
+    """With the mean squared residual in its loss the actor's correction stays smaller."""
+    base = lambda obs: jnp.tanh(obs[:2] * 3.0)  # noqa: E731
+    obs = jax.random.normal(jax.random.key(1), (64, 3))
+    data = Transition(obs=obs, action=jax.random.uniform(jax.random.key(2), (64, 2), minval=-1),
+                      reward=(obs[:, 0] > 0).astype(jnp.float32), terminated=obs[:, 1] > 0,
+                      truncated=jnp.zeros(64, bool), next_obs=jnp.roll(obs, 1, axis=0))
+
+    def correction(l2: float) -> float:
+        agent = make_agent(AgentConfig(hidden=16, noise_std=0.0, residual_l2=l2), 3, 2, [base],
+                           algo="residual")
+        state = agent.init(key)
+        step = jax.jit(agent.update)
+        for _ in range(200):
+            state, _ = step(state, data)
+        acts = jax.vmap(lambda o: agent.act(state.actor_params, o))(obs)
+        return float(jnp.mean(jnp.abs(acts - jax.vmap(base)(obs))))
+
+    free, held = correction(0.0), correction(1.0)
+    assert free > 0.05  # 200 Adam steps move a free residual far
+    assert held < 0.5 * free

@@ -82,3 +82,15 @@ def test_actor_gradient_reaches_the_actor_only_through_bc_and_q():
     g = jax.grad(f)(jnp.array([[0.0]]))
     # d/da [(a - 1)^2] - 0.5 * 0.1 = -2 - 0.05
     np.testing.assert_allclose(g, [[-2.05]], rtol=1e-6)
+
+
+def test_action_l2_weighs_the_mean_squared_action_against_the_mean_q():
+    a_actor = jnp.array([[0.5, -0.5], [0.0, 1.0]])  # mean square (0.25 + 0.25 + 0 + 1) / 4
+    q_actor = jnp.array([0.2, 0.4])
+    a_base = jnp.zeros((2, 1, 2))
+    q_base = jnp.array([[0.0], [0.0]])  # no base action beats the actor: no BC term
+    loss, m = actor_loss(a_actor, q_actor, a_base, q_base, 0.02, bc_filter=False, action_l2=1.0)
+    assert float(m["action_l2"]) == pytest.approx(0.375)
+    assert float(loss) == pytest.approx(-0.02 * (0.3 - 0.375))
+    plain, _ = actor_loss(a_actor, q_actor, a_base, q_base, 0.02, bc_filter=False)
+    assert float(plain) == pytest.approx(-0.02 * 0.3)  # off by default

@@ -194,7 +194,7 @@ def stored_action_guides(batch: Transition, is_demo: jax.Array | None):
 
 
 def make_update(cfg: AgentConfig, nets: Nets, guides: Callable, *, base_targets: bool,
-                bc: bool = True) -> Callable:
+                bc: bool = True, action_l2: float = 0.0) -> Callable:
     """`update(state, batch, is_demo=None) -> (state, metrics)`: one critic, one actor step.
 
     Args:
@@ -237,7 +237,7 @@ def make_update(cfg: AgentConfig, nets: Nets, guides: Callable, *, base_targets:
                       guide)
         q_g = jnp.where(allowed[:, None], q_g, -jnp.inf)  # other rows never beat mu(s)
         loss, metrics = losses.actor_loss(a, q_a, guide, q_g, cfg.bc_lambda,
-                                          cfg.bc_filter and bc)
+                                          cfg.bc_filter and bc, action_l2)
         return loss, {**metrics, "actor_loss": loss}
 
     def update(state: AgentState, batch: Transition, is_demo: jax.Array | None = None):

@@ -49,6 +49,7 @@ def actor_loss(
     q_base: jax.Array,
     bc_lambda: float,
     bc_filter: bool = True,
+    action_l2: float = 0.0,
 ) -> tuple[jax.Array, dict]:
     """L = L_BC - lambda mean Q(s, mu(s)) over a batch (Eq. 4 / 8).
 
@@ -63,6 +64,9 @@ def actor_loss(
       q_base: [B, K] Q(s, b_k(s)).
       bc_lambda: weight of the Q term.
       bc_filter: when False, no behaviour-cloning term (plain DDPG actor loss, scaled by lambda).
+      action_l2: weight of the mean squared action against the mean Q (lambda scales both):
+        L = L_BC - lambda (mean Q - action_l2 mean mu(s)^2). Residual RL uses it to keep its
+        correction near zero wherever the critic's gradient is weak.
 
     Returns:
       (loss, metrics with the BC term, the Q term and the mask rate).
@@ -76,4 +80,6 @@ def actor_loss(
     bc = jnp.sum(mask * sq) / jnp.maximum(jnp.sum(mask), 1.0)
     bc = bc if bc_filter else jnp.zeros_like(bc)
     q_term = jnp.mean(q_actor)
-    return bc - bc_lambda * q_term, {"bc_loss": bc, "q_actor": q_term, "bc_mask": jnp.mean(mask)}
+    l2 = jnp.mean(a_actor ** 2)
+    loss = bc - bc_lambda * (q_term - action_l2 * l2)
+    return loss, {"bc_loss": bc, "q_actor": q_term, "bc_mask": jnp.mean(mask), "action_l2": l2}

@@ -4,7 +4,11 @@ The env executes clip(b(s) + c mu_r(s)), b the first base controller and c the r
 (`residual_scale`); exploration noise is added to the residual (scaled by 1 / c, so it keeps its
 size in the executed action). Critic and actor learn the residual by plain DDPG, with no
 bootstrap or cloning from the base. The residual's output layer starts at zero, so training
-starts from the base controller; `actor_delay` holds the actor still while the critic burns in.
+starts from the base controller; the actor loss adds `residual_l2` times the mean squared
+residual (as the DDPG + HER of residual policy learning penalises its actions), so that the
+correction grows only where the critic's gradient outweighs it: under Adam, whose steps do not
+shrink with the gradient, a residual without it is driven to its bounds within a few hundred
+updates. `actor_delay` holds the actor still while the critic burns in.
 """
 
 import jax
@@ -38,7 +42,8 @@ def make_agent(cfg: AgentConfig, spec: AgentSpec) -> Agent:
         residual = jnp.clip(nets.pi(state.actor_params, obs, None) + noise / scale, -1.0, 1.0)
         return jnp.clip(base(obs) + scale * residual, -1.0, 1.0), residual
 
-    update = make_update(cfg, nets, stored_action_guides, base_targets=False, bc=False)
+    update = make_update(cfg, nets, stored_action_guides, base_targets=False, bc=False,
+                         action_l2=cfg.residual_l2)
     return Agent(init=nets.init, explore=explore, act=act, update=update)
 
 
