@@ -206,6 +206,8 @@ def make_update(cfg: AgentConfig, nets: Nets, guides: Callable, *, base_targets:
       base_targets: the critic target maxes over the guides at s' (Eq. 3 / 7, with
         cfg.base_bootstrap); else the plain DDPG target.
       bc: the actor loss has the Q-filtered BC term (with cfg.bc_filter).
+      action_l2: weight of the mean squared actor output against the mean Q in the actor loss
+        (`losses.actor_loss`; Residual RL's penalty on its correction).
     """
     pi, q_value, d = nets.pi, nets.q_value, nets.net_obs_dim
 
