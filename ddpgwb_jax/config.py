@@ -16,6 +16,14 @@ from ddpgwb_jax import tasks
 from ddpgwb_jax.agent import registry
 from ddpgwb_jax.cli import apply_overrides, field_names
 from ddpgwb_jax.names import CONTROLLER_VARIANTS
+from ddpgwb_jax.session import (  # noqa: F401  (re-exported: a run's settings in one place)
+    DEFAULT_SESSION,
+    SESSION_KEYS,
+    Session,
+    for_session,
+    session_overrides,
+    validate_session,
+)
 
 OBS_KINDS = ("state", "image")
 OVERLAP = ("auto", "on", "off")
@@ -122,28 +130,6 @@ class TrainConfig:
         return min(self.agent.buffer_size, self.num_evals * self.steps_per_eval)
 
 
-@dataclasses.dataclass(frozen=True)
-class Session:
-    """How one session runs a run; none of it changes what the run computes."""
-
-    run_dir: str = ""  # where results go; default runs/<task>-<algo>-<time>
-    resume: str = ""  # a run directory to continue
-    progress: bool = True  # print a progress bar
-    # evaluations between checkpoints (and always at the end); 0: none, the run cannot be
-    # resumed, and one stopped by stop_after / stop_after_s ends with its final test
-    checkpoint_every: int = 10
-    stop_after: int = 0  # stop (checkpointed) after this many evaluations; 0: run to the end
-    # stop (checkpointed) before this many seconds of this session (compiling included): at
-    # the first period after which two more and a checkpoint might not fit (the final test is
-    # not split); 0: no limit
-    stop_after_s: float = 0.0
-    devices: str = "all"  # local devices to shard the seeds over: "all" or a count
-
-
-SESSION_KEYS = tuple(f.name for f in dataclasses.fields(Session))
-DEFAULT_SESSION = Session()
-
-
 _PRESETS = {
     "fast": {},
     # A GPU's preset: 200 envs per seed, stepped once before each phase of 200 updates (the same
@@ -210,23 +196,6 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
-def validate_session(session: Session) -> Session:
-    """Checks a session's settings; raises ValueError (one line) on a bad value."""
-    if session.devices != "all" and not (session.devices.isdigit() and int(session.devices) > 0):
-        raise ValueError(f"devices must be 'all' or a positive count, got {session.devices!r}")
-    if session.checkpoint_every < 0:
-        raise ValueError(f"checkpoint_every must be >= 0 (0: no checkpoints), got "
-                         f"{session.checkpoint_every}")
-    if session.stop_after < 0 or session.stop_after_s < 0:
-        raise ValueError("stop_after and stop_after_s must be >= 0")
-    return session
-
-
-def session_overrides(argv: list[str]) -> list[str]:
-    """The arguments among argv that set a SESSION_KEYS setting."""
-    return [a for a in argv if a.partition("=")[0] in SESSION_KEYS]
-
-
 def _check_keys(argv: list[str]) -> None:
     # one message naming every valid key, run and session settings alike
     names = field_names(TrainConfig()) + list(SESSION_KEYS)
@@ -274,24 +243,6 @@ def resolve(argv: list[str]) -> TrainConfig:
         raise ValueError(f"{mine[0]!r} is a session setting, not part of the run's config; "
                          "resolve_run(argv) returns it with the config")
     return resolve_run(argv)[0]
-
-
-def for_session(argv: list[str]) -> Session:
-    """The settings of a session that resumes a run (whose config is its saved one).
-
-    It runs to the end (stop_after and stop_after_s 0) unless argv sets this session's own
-    stop; progress, checkpoint_every and devices may change too.
-
-    Raises:
-      ValueError: argv sets a run setting, or a bad session value.
-    """
-    others = [a for a in argv if a not in session_overrides(argv)
-              or a.partition("=")[0] in ("run_dir", "resume")]
-    if others:
-        free = [k for k in SESSION_KEYS if k not in ("run_dir", "resume")]
-        raise ValueError(f"resume= continues a run with its saved config (only "
-                         f"{'=, '.join(free)}= may change); drop {others[0]!r}")
-    return validate_session(apply_overrides(Session(), argv))
 
 
 def to_dict(cfg: TrainConfig) -> dict:
