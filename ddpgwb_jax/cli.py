@@ -78,14 +78,20 @@ def apply_overrides(cfg: T, argv: list[str]) -> T:
       ValueError: naming the valid keys for an unknown key or a bare word, or the expected type
         for a value that does not parse.
     """
-    names = field_names(cfg)
+    check_keys(argv, field_names(cfg))
     for arg in argv:
-        key, sep, raw = arg.partition("=")
+        key, _, raw = arg.partition("=")
+        cfg = _set(cfg, key, raw, key)
+    return cfg
+
+
+def check_keys(argv: list[str], names: list[str]) -> None:
+    """A ValueError naming the valid keys for an argument that is not `key=value` of `names`."""
+    for arg in argv:
+        key, sep, _ = arg.partition("=")
         if not sep or key not in names:
             what = f"unknown key {key!r}" if sep else f"expected key=value, got {arg!r}"
             raise ValueError(f"{what}; valid keys: {', '.join(names)}")
-        cfg = _set(cfg, key, raw, key)
-    return cfg
 
 
 def parse_overrides(cls: type[T], argv: list[str]) -> T:

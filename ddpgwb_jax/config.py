@@ -14,7 +14,7 @@ import math
 
 from ddpgwb_jax import tasks
 from ddpgwb_jax.agent import registry
-from ddpgwb_jax.cli import apply_overrides, field_names
+from ddpgwb_jax.cli import apply_overrides, check_keys, field_names
 from ddpgwb_jax.names import CONTROLLER_VARIANTS
 from ddpgwb_jax.session import (  # noqa: F401  (re-exported: a run's settings in one place)
     DEFAULT_SESSION,
@@ -196,16 +196,6 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
-def _check_keys(argv: list[str]) -> None:
-    # one message naming every valid key, run and session settings alike
-    names = field_names(TrainConfig()) + list(SESSION_KEYS)
-    for arg in argv:
-        key, sep, _ = arg.partition("=")
-        if not sep or key not in names:
-            what = f"unknown key {key!r}" if sep else f"expected key=value, got {arg!r}"
-            raise ValueError(f"{what}; valid keys: {', '.join(names)}")
-
-
 def resolve_run(argv: list[str]) -> tuple[TrainConfig, Session]:
     """Builds a run's config and this session's settings from command-line arguments.
 
@@ -218,7 +208,8 @@ def resolve_run(argv: list[str]) -> tuple[TrainConfig, Session]:
     Raises:
       ValueError: for an unknown key, a bad value or an invalid combination.
     """
-    _check_keys(argv)
+    # one message naming every valid key, run and session settings alike
+    check_keys(argv, field_names(TrainConfig()) + list(SESSION_KEYS))
     presets = [a for a in argv if a.startswith("preset=")]
     cfg = apply_overrides(TrainConfig(), presets)  # checks the value's type
     if cfg.preset not in PRESETS:

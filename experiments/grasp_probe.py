@@ -46,6 +46,7 @@ from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.envs import core, iiwa, make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
+from ddpgwb_jax.episode import run_episode  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES  # noqa: E402
 from ddpgwb_jax.obs_layout import EE_POS, FORCE, OBJ0_POS, OBJ1_POS  # noqa: E402
 
@@ -82,19 +83,20 @@ def record(task: str, controller: str, episodes: int, noise: float, seed: int) -
     env = make_env(task, EnvConfig(episode_length=HORIZON))
     law = make_controller(task, controller)
 
+    def policy(obs, k):
+        base = law(obs)
+        return jnp.clip(base + noise * jax.random.normal(k, base.shape), -1.0, 1.0)
+
+    def emit(step):
+        nxt = step.next
+        lean = jax.vmap(iiwa.tilt)(nxt.data.xmat[env.ids.object_body].reshape(2, 9))
+        return {"obs": nxt.obs, "lean": lean, "success": nxt.success,
+                "failure": nxt.failure | nxt.off_table, "base": law(step.state.obs)}
+
     def episode(key):
         k_reset, k_noise = jax.random.split(key)
-
-        def body(state, k):
-            base = law(state.obs)
-            act = jnp.clip(base + noise * jax.random.normal(k, base.shape), -1.0, 1.0)
-            nxt = env.step(state, act)
-            lean = jax.vmap(iiwa.tilt)(nxt.data.xmat[env.ids.object_body].reshape(2, 9))
-            return nxt, {"obs": nxt.obs, "lean": lean, "success": nxt.success,
-                         "failure": nxt.failure | nxt.off_table, "base": base}
-
-        _, steps = jax.lax.scan(body, env.reset(k_reset), jax.random.split(k_noise, HORIZON))
-        return steps
+        return run_episode(env, policy, k_reset, HORIZON,
+                           xs=jax.random.split(k_noise, HORIZON), emit=emit)[2]
 
     run = jax.jit(jax.vmap(episode))
     keys = jax.random.split(jax.random.key(seed), episodes)

@@ -122,18 +122,16 @@ def images_md() -> str:
         (lambda t: [], lambda t, d: f"{PAPER_IMAGES[t]}")])
 
 
-REASONS = ("tipped", "never_grasped", "time_out", "misplaced", "dropped")
-
-
 def controllers_md(only_default: bool) -> str:
     """The base-controller profile (results/base_controllers.json) as a markdown table."""
     path = common.RESULTS / "base_controllers.json"
-    head = ("| task | controller | steps | σ | success | misbehaviour | mean steps | "
-            + " | ".join(r.replace("_", " ") for r in REASONS) + " |")
-    lines = [head, "|---" * (head.count("|") - 1) + "|"]
     if not path.exists():
-        return "\n".join(lines) + "\n\nNo results yet.\n"
+        return "No results yet.\n"
     doc = json.loads(path.read_text())
+    reasons = list(doc["rows"][0]["failures"])  # in the profile's own order
+    head = ("| task | controller | steps | σ | success | misbehaviour | mean steps | "
+            + " | ".join(r.replace("_", " ") for r in reasons) + " |")
+    lines = [head, "|---" * (head.count("|") - 1) + "|"]
     for r in doc["rows"]:
         if only_default and r["controller"] != "default":
             continue
@@ -141,7 +139,7 @@ def controllers_md(only_default: bool) -> str:
         lines.append(f"| {TASK_TITLES[r['task']]} | {r['controller']} | {r['episode_length']} | "
                      f"{r['sigma']:g} | {100 * r['success_rate']:.1f}% | "
                      f"{100 * r['misbehaviour_rate']:.1f}% | {steps} | "
-                     + " | ".join(f"{100 * r['failures'][k]:.1f}%" for k in REASONS) + " |")
+                     + " | ".join(f"{100 * r['failures'][k]:.1f}%" for k in reasons) + " |")
     note = (f"{doc['episodes']} episodes per row; {doc['card']}, {doc['date']}, commit "
             f"{doc['git_revision'][:7]}: `{doc['command']}`.")
     return "\n".join(lines) + "\n\n" + note + "\n"
