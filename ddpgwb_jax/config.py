@@ -203,7 +203,8 @@ def resolve_run(argv: list[str]) -> tuple[TrainConfig, Session]:
       argv: e.g. `["task=stacking", "seeds=5", "agent.bc_lambda=0.02", "progress=false"]`.
 
     Returns:
-      (config, session), validated: the preset's values first, then the overrides.
+      (config, session), validated: the preset's values first, then the algorithm's defaults
+      (`agent.registry.Entry.defaults`), then the overrides.
 
     Raises:
       ValueError: for an unknown key, a bad value or an invalid combination.
@@ -219,7 +220,9 @@ def resolve_run(argv: list[str]) -> tuple[TrainConfig, Session]:
     session = Session(**{k: v for k, v in preset.items() if k in SESSION_KEYS})
     rest = [a for a in argv if not a.startswith("preset=")]
     mine = session_overrides(rest)
-    cfg = apply_overrides(cfg, [a for a in rest if a not in mine])
+    ours = [a for a in rest if a not in mine]
+    algo = apply_overrides(cfg, ours).algo  # the algorithm's own defaults come next
+    cfg = apply_overrides(cfg, [*registry.check(algo).defaults, *ours])
     return validate(cfg), validate_session(apply_overrides(session, mine))
 
 

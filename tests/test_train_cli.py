@@ -37,6 +37,24 @@ def test_preset_first_then_overrides_whatever_the_order():
                       "stop_after": 3, "devices": "all"}) == cfg
 
 
+def test_an_algorithm_starts_from_its_own_defaults():
+    """Residual RL burns its critic in (agent.actor_delay) unless the user says otherwise; the
+    preset comes first, the algorithm's defaults next, the user's overrides last."""
+    assert resolve(["algo=residual"]).agent.actor_delay == 10_000
+    assert resolve(["agent.actor_delay=5", "algo=residual"]).agent.actor_delay == 5
+    assert resolve(["algo=residual", "preset=quick"]).num_envs == 16
+    assert resolve(["algo=ddpgwb"]).agent.actor_delay == 0
+
+
+def test_a_task_module_imports_on_its_own():
+    """Loading a task first (as HER's goal lookup does) must not meet the env package half-built."""
+    code = ("from ddpgwb_jax.agent.her import goal_offset; goal_offset('stacking'); "
+            "from ddpgwb_jax.envs import TASKS; print(sorted(TASKS))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "stacking" in out.stdout
+
+
 def test_session_settings_are_apart_from_the_run_config():
     cfg, session = resolve_run(["task=cup_cup", "progress=false", "stop_after=2",
                                 "checkpoint_every=3", "devices=1", "run_dir=runs/x"])

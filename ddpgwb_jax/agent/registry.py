@@ -15,20 +15,28 @@ class Entry(NamedTuple):
     module: str  # the importable module that defines ALGORITHM
     summary: str  # one line for help texts
     images: bool = False  # whether its actor may see images (obs=image)
+    # config overrides ("key=value", as on the command line) this algorithm starts from: applied
+    # after the preset and before the user's own overrides, which win
+    defaults: tuple[str, ...] = ()
 
 
 ALGORITHMS: dict[str, Entry] = {
     "ddpgwb": Entry("ddpgwb_jax.agent.ddpgwb", "DDPG with base controllers (paper §III)",
                     images=True),
     "ddpgfd": Entry("ddpgwb_jax.agent.ddpgfd", "DDPG w/ BC + Demo (Nair et al. 2018)"),
-    "residual": Entry("ddpgwb_jax.agent.residual", "Residual RL (Johannink et al. 2019)"),
+    # critic burn-in (Silver et al. 2018): the executed policy stays the base controller (plus
+    # noise) for the first 10,000 env steps per seed, 5% of the paper's budget, while the critic
+    # learns its value; only then does the residual move
+    "residual": Entry("ddpgwb_jax.agent.residual", "Residual RL (Johannink et al. 2019)",
+                      defaults=("agent.actor_delay=10000",)),
     "her": Entry("ddpgwb_jax.agent.her", "DDPG with HER (Andrychowicz et al. 2017)"),
 }
 
 
-def register(name: str, module: str, summary: str = "", images: bool = False) -> None:
-    """Makes `algo=<name>` build the ALGORITHM of `module`."""
-    ALGORITHMS[name] = Entry(module, summary, images)
+def register(name: str, module: str, summary: str = "", images: bool = False,
+             defaults: tuple[str, ...] = ()) -> None:
+    """Makes `algo=<name>` build the ALGORITHM of `module` (see `Entry` for the rest)."""
+    ALGORITHMS[name] = Entry(module, summary, images, tuple(defaults))
 
 
 def names() -> tuple[str, ...]:

@@ -6,8 +6,12 @@ from ddpgwb_jax.envs.core import ACT_DIM, OBS_DIM, Env, EnvConfig, EnvState, Tas
 __all__ = ["TASKS", "make_env", "Env", "EnvConfig", "EnvState", "TaskSpec", "OBS_DIM", "ACT_DIM"]
 
 
-# The env part of each task registered at import (`make_env` also builds those registered later)
-TASKS: dict[str, TaskSpec] = {name: tasks.load(name).env for name in tasks.names()}
+def __getattr__(name: str):
+    # `TASKS`: the env part of every registered task, built when first read, so that importing
+    # this package from a task module (for `TaskSpec`) does not load the tasks half-initialised
+    if name == "TASKS":
+        return {task: tasks.load(task).env for task in tasks.names()}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def make_env(name: str, config: EnvConfig | None = None) -> Env:
