@@ -75,3 +75,28 @@ def test_the_cnn_benchmark_compares_equal_gradients():
         for a, b in zip(g, grads["grouped"], strict=True):
             scale = float(jnp.abs(b).max())
             assert scale > 0 and float(jnp.abs(a - b).max()) <= 1e-4 * scale, impl
+
+
+def test_the_image_update_split_counts_every_seed_and_repetition(tmp_path):
+    """The parts benchmark's FLOP count of the CNN is the convolutions' arithmetic for every
+    seed (XLA's cost analysis counts a loop's body once, which the script must undo)."""
+    import json
+
+    path = ROOT / "benchmarks" / "image_update_parts.py"
+    spec = importlib.util.spec_from_file_location("image_update_parts", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = tmp_path / "parts.json"
+    assert module.main(["--seeds", "2", "--size", "16", "--reps", "2", "--dtypes", "float32",
+                        "--out", str(out)]) == 0
+    rows = {r["part"]: r for r in json.loads(out.read_text())["rows"]}
+    assert set(rows) == {"update", "actor_forward", "actor_forward_backward", "cnn_forward",
+                         "cnn_forward_backward", "base_actions"}
+    # 3x3 VALID convolutions of 8 filters over 2 views x 256 images of 16 x 16: 2 FLOPs per MAC
+    macs = sum(s * s * 8 * 9 * c for s, c in ((14, 3), (12, 8), (10, 8)))
+    expected = 2 * macs * 2 * 256 / 1e9
+    assert abs(rows["cnn_forward"]["gflop_per_seed_rep"] - expected) <= 0.1 * expected
+    assert rows["cnn_forward"]["gflop_per_seed_rep"] < rows["actor_forward"]["gflop_per_seed_rep"]
+    assert rows["actor_forward_backward"]["gflop_per_seed_rep"] > \
+        2 * rows["actor_forward"]["gflop_per_seed_rep"]
+    assert all(r["ms_per_seed_rep"] > 0 for r in rows.values())

@@ -1,0 +1,219 @@
+"""Where an image update's time goes: its parts timed alone, with XLA's FLOP and byte counts.
+
+  python benchmarks/image_update_parts.py --seeds 5 --dtypes float32,bfloat16
+  python benchmarks/image_update_parts.py --seeds 1 --size 16 --reps 2 --out /tmp/parts.json  # CPU
+
+The image agent of a stacking run (CNN + spatial-softmax actor over two views, state critic),
+vmapped over `--seeds`, each seed on its own fixed batch of 256 random transitions with random
+uint8 frames. Each part runs `--reps` times in one compiled `lax.scan` (compile excluded, best of
+two runs):
+
+* `update`: one whole update (critic step, actor step, Polyak), as in training;
+* `actor_forward`: mu(frames, proprio) at the batch (the target actor's pass at s' is one);
+* `actor_forward_backward`: the gradient of mean mu with respect to the actor's parameters (the
+  shape of the actor step's CNN work);
+* `cnn_forward`: the three convolutions and the spatial softmax alone;
+* `cnn_forward_backward`: their gradient with respect to the convolution kernels;
+* `base_actions`: the base controller at s and s' of the batch.
+
+For every part XLA's cost analysis of one repetition's program for one seed gives its FLOPs
+and bytes accessed; divided by the measured time they give achieved FLOP/s and bytes/s, printed beside the
+card's peaks (`PEAKS`; none on the CPU). Writes a JSON file (card, date, command, git revision).
+"""
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ddpgwb_jax import _xla  # noqa: E402
+
+_xla.configure()
+
+import flax.linen as nn  # noqa: E402
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from ddpgwb_jax import provenance  # noqa: E402
+from ddpgwb_jax.agent.networks import Conv, ImageActor, spatial_softmax  # noqa: E402
+from ddpgwb_jax.config import resolve  # noqa: E402
+from ddpgwb_jax.controllers import make_controller  # noqa: E402
+from ddpgwb_jax.distributed import card  # noqa: E402
+from ddpgwb_jax.envs import make_env  # noqa: E402
+from ddpgwb_jax.training import agent_for, seed_keys  # noqa: E402
+from ddpgwb_jax.types import Transition  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Published dense peaks (FLOP/s by dtype, memory bytes/s) of the cards this project runs on
+PEAKS = {
+    "H100": {"float32": 67e12, "tf32": 495e12, "bfloat16": 989e12, "bytes": 3.35e12},
+    "H200": {"float32": 67e12, "tf32": 495e12, "bfloat16": 989e12, "bytes": 4.8e12},
+}
+
+
+def peaks_of(name: str) -> dict | None:
+    return next((v for k, v in PEAKS.items() if k in name), None)
+
+
+def cost(compiled) -> tuple[float, float]:
+    """(FLOPs, bytes accessed) of a compiled program by XLA's cost analysis (0 if unknown)."""
+    analysis = compiled.cost_analysis()
+    if isinstance(analysis, (list, tuple)):
+        analysis = analysis[0] if analysis else {}
+    analysis = analysis or {}
+    return float(analysis.get("flops", 0.0)), float(analysis.get("bytes accessed", 0.0))
+
+
+def time_compiled(fn, args) -> tuple[float, float]:
+    """(best seconds of two runs, compile seconds) of jit(fn)(*args)."""
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(*args))
+    best = float("inf")
+    for _ in range(2):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best, compile_s
+
+
+class _Convs(nn.Module):
+    """ImageActor's convolutions and spatial softmax alone (its parameters' names)."""
+
+    channels: int = 8
+    dtype: str = "float32"
+
+    @nn.compact
+    def __call__(self, frames: jax.Array) -> jax.Array:
+        dtype = jnp.dtype(self.dtype)
+        x = frames.reshape(-1, *frames.shape[-3:]).astype(dtype) / jnp.asarray(255, dtype)
+        for i in range(3):
+            x = nn.relu(Conv(self.channels, self.dtype, input_grad=i > 0, name=f"Conv_{i}")(x))
+        return spatial_softmax(x.astype(jnp.float32))
+
+
+def parts(num_seeds: int, dtype: str, size: int, reps: int) -> list[dict]:
+    """The rows of one dtype: every part's time per seed-repetition and its cost."""
+    cfg = resolve(["obs=image", f"image_size={size}", f"agent.image_dtype={dtype}"])
+    env = make_env("stacking")
+    base = make_controller("stacking")
+    shape = (2, size, size, 3)
+    agent = agent_for(cfg, env, [base], image_shape=shape)
+    actor = ImageActor(act_dim=env.act_dim, hidden=(cfg.agent.hidden,) * 2, dtype=dtype)
+    convs = _Convs(channels=actor.channels, dtype=dtype)
+    n = cfg.agent.batch_size
+
+    def setup(key):
+        k_agent, k_data, k_frames, k_actor = jax.random.split(key, 4)
+        leaves = jax.random.uniform(k_data, (n, 20 + 5 + 20))
+        frames = jax.random.randint(k_frames, (2, n, *shape), 0, 256).astype(jnp.uint8)
+        batch = Transition(obs=leaves[:, :20], action=leaves[:, 20:25] * 2 - 1,
+                           reward=(leaves[:, 0] > 0.9).astype(jnp.float32),
+                           terminated=leaves[:, 1] > 0.9, truncated=leaves[:, 2] > 0.99,
+                           next_obs=leaves[:, 25:], frames=frames[0], next_frames=frames[1])
+        params = actor.init(k_actor, frames[0][:1], leaves[:1, :20])
+        return agent.init(k_agent), batch, params
+
+    def cnn(params, frames):
+        conv_params = {k: v for k, v in params["params"].items() if k.startswith("Conv_")}
+        return convs.apply({"params": conv_params}, frames)
+
+    def repeat(step):
+        # `reps` dependent repetitions of `step(carry) -> carry`, so none is optimised away
+        def run(carry):
+            return jax.lax.scan(lambda c, _: (step(c), None), carry, None, length=reps)[0]
+        return jax.vmap(run)
+
+    def update(state):
+        agent_state, batch, params = state
+        return agent.update(agent_state, batch)[0], batch, params
+
+    def actor_forward(state):
+        agent_state, batch, params = state
+        mu = actor.apply(params, batch.frames, batch.obs)
+        return agent_state, batch._replace(obs=batch.obs + 1e-9 * jnp.mean(mu)), params
+
+    def actor_forward_backward(state):
+        agent_state, batch, params = state
+        g = jax.grad(lambda p: jnp.mean(actor.apply(p, batch.frames, batch.obs)))(params)
+        return agent_state, batch, jax.tree.map(lambda p, d: p - 1e-9 * d, params, g)
+
+    def cnn_forward(state):
+        agent_state, batch, params = state
+        k = cnn(params, batch.frames)
+        return agent_state, batch._replace(obs=batch.obs + 1e-9 * jnp.mean(k)), params
+
+    def cnn_forward_backward(state):
+        agent_state, batch, params = state
+        g = jax.grad(lambda p: jnp.mean(cnn(p, batch.frames)))(params)
+        return agent_state, batch, jax.tree.map(lambda p, d: p - 1e-9 * d, params, g)
+
+    def base_actions(state):
+        agent_state, batch, params = state
+        a = jax.vmap(base)(batch.obs) + jax.vmap(base)(batch.next_obs)
+        return agent_state, batch._replace(obs=batch.obs + 1e-9 * jnp.mean(a)), params
+
+    state = jax.jit(jax.vmap(setup))(seed_keys(dataclasses.replace(cfg, seeds=num_seeds)))
+    one_seed = jax.tree.map(lambda x: x[0], state)
+    rows = []
+    for name, step in (("update", update), ("actor_forward", actor_forward),
+                       ("actor_forward_backward", actor_forward_backward),
+                       ("cnn_forward", cnn_forward),
+                       ("cnn_forward_backward", cnn_forward_backward),
+                       ("base_actions", base_actions)):
+        seconds, compile_s = time_compiled(repeat(step), (state,))
+        # XLA counts a loop's body once (the repetitions' scan, and the loop over seeds that
+        # keeps vmapped convolutions fast), so the cost is that of one step of one seed
+        flops, nbytes = cost(jax.jit(step).lower(one_seed).compile())
+        per = num_seeds * reps
+        flops, nbytes = flops * per, nbytes * per  # of the timed program
+        rows.append({"part": name, "dtype": dtype, "seeds": num_seeds, "image_size": size,
+                     "reps": reps, "ms_per_seed_rep": round(1e3 * seconds / per, 4),
+                     "compile_s": round(compile_s, 1),
+                     "gflop_per_seed_rep": round(flops / per / 1e9, 4),
+                     "mb_per_seed_rep": round(nbytes / per / 1e6, 3),
+                     "tflop_per_s": round(flops / seconds / 1e12, 3),
+                     "tb_per_s": round(nbytes / seconds / 1e12, 4)})
+        r = rows[-1]
+        print(f"| {name} | {dtype} | {r['ms_per_seed_rep']:.3f} | {r['gflop_per_seed_rep']:.2f} "
+              f"| {r['mb_per_seed_rep']:.1f} | {r['tflop_per_s']:.2f} | {r['tb_per_s']:.3f} |",
+              flush=True)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--dtypes", default="float32,bfloat16")
+    p.add_argument("--size", type=int, default=128, help="image height and width")
+    p.add_argument("--reps", type=int, default=20, help="repetitions of each part per timing")
+    p.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "image_update_parts.json"))
+    args = p.parse_args(argv)
+    dtypes = args.dtypes.split(",")
+    bad = [d for d in dtypes if d not in ("float32", "bfloat16")]
+    if bad:
+        p.error(f"unknown dtype {bad[0]!r}; valid dtypes: float32, bfloat16")
+    name = card()
+    print(f"{name}: {args.seeds} seeds, batch 256, 2 views of {args.size}x{args.size}")
+    print("| part | dtype | ms per seed | GFLOP per seed | MB per seed | TFLOP/s | TB/s |")
+    print("|---|---|---|---|---|---|---|")
+    rows = [r for d in dtypes for r in parts(args.seeds, d, args.size, args.reps)]
+    peaks = peaks_of(name)
+    if peaks:
+        print(f"peaks of {name}: {peaks['float32'] / 1e12:.0f} TFLOP/s float32, "
+              f"{peaks['bfloat16'] / 1e12:.0f} bfloat16 (dense), {peaks['bytes'] / 1e12:.2f} TB/s")
+    doc = {**provenance.stamp(), "card": name, "peaks": peaks, "rows": rows}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(doc, indent=2) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
