@@ -17,8 +17,8 @@ two runs):
 * `base_actions`: the base controller at s and s' of the batch.
 
 For every part XLA's cost analysis of one repetition's program for one seed gives its FLOPs
-and bytes accessed; divided by the measured time they give achieved FLOP/s and bytes/s, printed beside the
-card's peaks (`PEAKS`; none on the CPU). Writes a JSON file (card, date, command, git revision).
+and bytes accessed; divided by the measured time they give achieved FLOP/s and bytes/s, printed
+beside the card's peaks (`PEAKS`; none on the CPU). Writes a JSON file (card, date, command, git revision).
 """
 
 import argparse
@@ -192,7 +192,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dtypes", default="float32,bfloat16")
     p.add_argument("--size", type=int, default=128, help="image height and width")
     p.add_argument("--reps", type=int, default=20, help="repetitions of each part per timing")
-    p.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "image_update_parts.json"))
+    p.add_argument("--out",
+                   default=str(ROOT / "results" / "benchmarks" / "image_update_parts.json"))
     args = p.parse_args(argv)
     dtypes = args.dtypes.split(",")
     bad = [d for d in dtypes if d not in ("float32", "bfloat16")]
