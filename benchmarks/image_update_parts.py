@@ -18,7 +18,8 @@ two runs):
 
 For every part XLA's cost analysis of one repetition's program for one seed gives its FLOPs
 and bytes accessed; divided by the measured time they give achieved FLOP/s and bytes/s, printed
-beside the card's peaks (`PEAKS`; none on the CPU). Writes a JSON file (card, date, command, git revision).
+beside the card's peaks (`PEAKS`; none on the CPU). Writes a JSON file (card, date, command, git
+revision).
 """
 
 import argparse
