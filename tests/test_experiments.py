@@ -357,3 +357,40 @@ def test_grasp_probe_reads_tipping_rims_release_and_grasp_off_a_trajectory():
                                                 "above_1cm": 1, "n": 1}
     # episodes 1 and 2 (the push reads as holding, raised): neither off the grasp point
     assert res["grasp_offset_m"]["other"] == {"median": 0.0, "above_1cm": 0, "n": 2}
+
+
+def test_q_probe_ranks_episodes_by_their_critic_values():
+    import numpy as np
+    import q_probe
+
+    # two successes with high Q, one failure and one time-out with low Q; episodes end at
+    # steps 30, 50, 25 and 59
+    q_mu = np.array([[0.9] * 60, [0.8] * 60, [0.2] * 60, [0.5] * 60])
+    q_base = q_mu - 0.1
+    outcome = np.array(["success", "success", "failure", "time_out"])
+    out = q_probe.summarise(q_mu, q_base, outcome, np.array([30, 50, 25, 59]))
+    assert out["episodes"] == {"success": 2, "failure": 1, "time_out": 1}
+    assert out["success"]["q_mu_first"] == 0.85 and out["failure"]["q_base_mean"] == 0.1
+    # at step 40 only the second success and the time-out are still running
+    assert out["auc_success_vs_rest"] == {"0": 1.0, "20": 1.0, "40": 1.0}
+    swapped = q_probe.summarise(q_mu[::-1], q_base, outcome, np.array([30, 50, 25, 59]))
+    assert swapped["auc_success_vs_rest"]["0"] == 0.0
+    assert q_probe.auc(np.array([0.5]), np.array([0.5])) == 0.5
+    assert q_probe.auc(np.array([]), np.array([0.5])) is None
+
+
+def test_q_probe_reads_the_critic_of_a_checkpoint(tmp_path):
+    import q_probe
+
+    from ddpgwb_jax import runner
+    from ddpgwb_jax.config import resolve_run
+
+    cfg, session = resolve_run([*TINY, "stop_after=1", "progress=false"])
+    runner.run(cfg, tmp_path, env=ToyEnv(), controllers=CONTROLLERS, session=session)
+    doc = q_probe.probe(tmp_path, episodes=6, env=ToyEnv(), controllers=CONTROLLERS)
+    row = doc["seeds"]["0"]
+    assert doc["algo"] == "ddpgwb" and doc["evals_done"] == 1
+    assert sum(row["episodes"].values()) == 6
+    for kind in ("success", "failure", "time_out"):
+        if kind in row:
+            assert 0.0 < row[kind]["q_mu_first"] < 1.0  # a sigmoid critic's value

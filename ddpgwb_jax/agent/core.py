@@ -47,6 +47,9 @@ class Agent(NamedTuple):
     explore: Callable[..., tuple[jax.Array, jax.Array]]
     act: Callable[..., jax.Array]  # (actor_params, obs[, frames]): noise-free policy
     update: Callable[..., tuple[AgentState, dict]]  # (state, batch, is_demo=None)
+    # (critic_params, obs [..., obs_dim], action [..., A]) -> Q [...]: the critic, for probes
+    # (None where the critic's input is not the observation, as HER's goal-conditioned one)
+    q: Callable[..., jax.Array] | None = None
 
 
 class AgentSpec(NamedTuple):

@@ -55,7 +55,7 @@ def make_agent(cfg: AgentConfig, spec: AgentSpec) -> Agent:
         return base_tm1, base_t, jnp.ones(batch.obs.shape[0], bool)
 
     update = make_update(cfg, nets, guides, base_targets=True)
-    return Agent(init=nets.init, explore=explore, act=act, update=update)
+    return Agent(init=nets.init, explore=explore, act=act, update=update, q=nets.q_value)
 
 
 ALGORITHM = Algorithm(make_agent=make_agent)
