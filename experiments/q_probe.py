@@ -73,7 +73,8 @@ def summarise(q_mu: np.ndarray, q_base: np.ndarray, outcome: np.ndarray,
 
 def probe(run_dir: Path, episodes: int, seed: int = 12345, env=None, controllers=None) -> dict:
     """The document `main` writes; `env` and `controllers` replace the task's, as in
-    `runner.run` (tests use a toy env)."""
+    `runner.run` (tests use a toy env).
+    """
     cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
     if env is None:
         env, controllers = make_env_and_controllers(cfg)
