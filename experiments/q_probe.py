@@ -72,8 +72,9 @@ def summarise(q_mu: np.ndarray, q_base: np.ndarray, outcome: np.ndarray,
 
 
 def probe(run_dir: Path, episodes: int, seed: int = 12345, env=None, controllers=None) -> dict:
-    """The document `main` writes; `env` and `controllers` replace the task's, as in
-    `runner.run` (tests use a toy env).
+    """The document `main` writes.
+
+    `env` and `controllers` replace the task's, as in `runner.run` (tests use a toy env).
     """
     cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
     if env is None:
@@ -101,8 +102,8 @@ def probe(run_dir: Path, episodes: int, seed: int = 12345, env=None, controllers
     run = jax.jit(jax.vmap(episode, in_axes=(None, None, 0)))
     seeds = {}
     for i in range(cfg.seeds):
-        actor = jax.tree.map(lambda x: x[i], state.best_actor_params)
-        critic = jax.tree.map(lambda x: x[i], state.agent.critic_params)
+        actor = jax.tree.map(lambda x, i=i: x[i], state.best_actor_params)
+        critic = jax.tree.map(lambda x, i=i: x[i], state.agent.critic_params)
         keys = jax.random.split(jax.random.key(seed + i), episodes)
         tr = jax.device_get(run(actor, critic, keys))
         done = tr["done"]
