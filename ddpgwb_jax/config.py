@@ -221,8 +221,9 @@ def resolve_run(argv: list[str]) -> tuple[TrainConfig, Session]:
     rest = [a for a in argv if not a.startswith("preset=")]
     mine = session_overrides(rest)
     ours = [a for a in rest if a not in mine]
-    algo = apply_overrides(cfg, ours).algo  # the algorithm's own defaults come next
-    cfg = apply_overrides(cfg, [*registry.check(algo).defaults, *ours])
+    asked = apply_overrides(cfg, ours)  # the algorithm's own defaults come next
+    defaults = registry.check(asked.algo).defaults
+    cfg = apply_overrides(cfg, [*(defaults(asked) if defaults else ()), *ours])
     return validate(cfg), validate_session(apply_overrides(session, mine))
 
 

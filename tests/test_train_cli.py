@@ -38,11 +38,13 @@ def test_preset_first_then_overrides_whatever_the_order():
 
 
 def test_an_algorithm_starts_from_its_own_defaults():
-    """Residual RL burns its critic in (agent.actor_delay) unless the user says otherwise; the
-    preset comes first, the algorithm's defaults next, the user's overrides last."""
+    """Residual RL burns its critic in for 5% of the run (agent.actor_delay) unless the user
+    says otherwise; the preset comes first, the algorithm's defaults next, the user's last."""
     assert resolve(["algo=residual"]).agent.actor_delay == 10_000
+    assert resolve(["algo=residual", "total_steps=1000000"]).agent.actor_delay == 50_000
     assert resolve(["agent.actor_delay=5", "algo=residual"]).agent.actor_delay == 5
-    assert resolve(["algo=residual", "preset=quick"]).num_envs == 16
+    quick = resolve(["algo=residual", "preset=quick"])
+    assert quick.num_envs == 16 and quick.agent.actor_delay == 9600 // 20
     assert resolve(["algo=ddpgwb"]).agent.actor_delay == 0
 
 

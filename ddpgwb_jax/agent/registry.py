@@ -6,7 +6,7 @@ module is imported when the algorithm is first built. Adding an algorithm is one
 """
 
 import importlib
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 
 class Entry(NamedTuple):
@@ -15,9 +15,10 @@ class Entry(NamedTuple):
     module: str  # the importable module that defines ALGORITHM
     summary: str  # one line for help texts
     images: bool = False  # whether its actor may see images (obs=image)
-    # config overrides ("key=value", as on the command line) this algorithm starts from: applied
-    # after the preset and before the user's own overrides, which win
-    defaults: tuple[str, ...] = ()
+    # `config -> overrides` ("key=value", as on the command line) this algorithm starts from:
+    # given the config as the user asked for it, applied after the preset and before the user's
+    # own overrides, which win; None: none
+    defaults: Callable | None = None
 
 
 ALGORITHMS: dict[str, Entry] = {
@@ -25,18 +26,18 @@ ALGORITHMS: dict[str, Entry] = {
                     images=True),
     "ddpgfd": Entry("ddpgwb_jax.agent.ddpgfd", "DDPG w/ BC + Demo (Nair et al. 2018)"),
     # critic burn-in (Silver et al. 2018): the executed policy stays the base controller (plus
-    # noise) for the first 10,000 env steps per seed, 5% of the paper's budget, while the critic
-    # learns its value; only then does the residual move
+    # noise) for the first 5% of the run's env steps (10,000 of the paper's 2e5), while the
+    # critic learns its value; only then does the residual move
     "residual": Entry("ddpgwb_jax.agent.residual", "Residual RL (Johannink et al. 2019)",
-                      defaults=("agent.actor_delay=10000",)),
+                      defaults=lambda cfg: (f"agent.actor_delay={cfg.total_steps // 20}",)),
     "her": Entry("ddpgwb_jax.agent.her", "DDPG with HER (Andrychowicz et al. 2017)"),
 }
 
 
 def register(name: str, module: str, summary: str = "", images: bool = False,
-             defaults: tuple[str, ...] = ()) -> None:
+             defaults: Callable | None = None) -> None:
     """Makes `algo=<name>` build the ALGORITHM of `module` (see `Entry` for the rest)."""
-    ALGORITHMS[name] = Entry(module, summary, images, tuple(defaults))
+    ALGORITHMS[name] = Entry(module, summary, images, defaults)
 
 
 def names() -> tuple[str, ...]:
