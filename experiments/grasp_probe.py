@@ -17,10 +17,13 @@ steps, with N(0, noise) added to every action, records every step and reads off:
   gate) to the step the fingers let go;
 * the grasp: object 0's xy offset from the grasp point two steps after it first rose held, for
   the successes and the other episodes apart;
-* throws: episodes in which object 0 moved more than `THROW` in one env step before the end.
+* throws: episodes in which object 0 moved more than `THROW` in one env step before the end;
+* launches: episodes in which object 0 flew faster than `LAUNCH` at the end of an env step
+  before the end (faster than a fall from any height the task lets go at), with their outcomes.
 
-`--grip-force N` (the finger servo's force limit; also its gain, scaled from 20 N) and
-`--cone elliptic --impratio R` change the loaded scene for the run, to show what a different
+`--grip-force N` (the finger servo's force limit; also its gain, scaled from 20 N),
+`--cone elliptic --impratio R` and `--sim-dt S` (the physics timestep) change the loaded scene for
+the run, to show what a different
 grip does; the defaults leave the scene as committed. Writes `--out` (JSON with card, date,
 command and git revision) and prints a summary.
 """
@@ -55,6 +58,7 @@ LEAN = 0.2  # rad: a lean counted as the start of tipping
 ON_RIM = 0.12  # m: object 0's centre above this at the step limit (not in a cup, not down)
 GRIP_FORCE = 20.0  # N: the committed finger servo's squeeze
 THROW = 0.05  # m in one env step (0.06 s): faster than any commanded motion (0.024 m a step)
+LAUNCH = 2.5  # m/s: faster than a free fall of 0.3 m (2.4 m/s), higher than any release
 
 
 def _patched_loader(grip_force: float, cone: str, impratio: float):
@@ -78,9 +82,17 @@ def _patched_loader(grip_force: float, cone: str, impratio: float):
     return loader
 
 
-def record(task: str, controller: str, episodes: int, noise: float, seed: int) -> dict:
-    """Every step of `episodes` episodes: observation, lean of both objects, flags, actions."""
-    env = make_env(task, EnvConfig(episode_length=HORIZON))
+def record(task: str, controller: str, episodes: int, noise: float, seed: int,
+           sim_dt: float = 0.0) -> dict:
+    """Every step of `episodes` episodes (observation, leans, flags, actions, object 0's speed).
+
+    `sim_dt` > 0 replaces the env's physics timestep.
+    """
+    config = EnvConfig(episode_length=HORIZON)
+    if sim_dt:
+        config = EnvConfig(episode_length=HORIZON, sim_dt=sim_dt)
+    env = make_env(task, config)
+    dof0 = int(env.ids.object_dof[0])
     law = make_controller(task, controller)
 
     def policy(obs, k):
@@ -91,7 +103,8 @@ def record(task: str, controller: str, episodes: int, noise: float, seed: int) -
         nxt = step.next
         lean = jax.vmap(iiwa.tilt)(nxt.data.xmat[env.ids.object_body].reshape(2, 9))
         return {"obs": nxt.obs, "lean": lean, "success": nxt.success,
-                "failure": nxt.failure | nxt.off_table, "base": law(step.state.obs)}
+                "failure": nxt.failure | nxt.off_table, "base": law(step.state.obs),
+                "speed": jnp.linalg.norm(nxt.data.qvel[dof0:dof0 + 3])}
 
     def episode(key):
         k_reset, k_noise = jax.random.split(key)
@@ -119,6 +132,7 @@ def analyse(tr: dict) -> dict:
     out = {"episodes": len(obs), "success": 0, "failure": 0, "neither": 0}
     tip_held, tip_z, tip_dist = 0, [], []
     rim, rim_force, delays, thrown = 0, [], [], 0
+    launched = {"success": 0, "failure": 0, "neither": 0}
     grasp = {"success": [], "other": []}
     for i in range(len(obs)):
         s, f = _first(tr["success"][i]), _first(tr["failure"][i])
@@ -138,6 +152,8 @@ def analyse(tr: dict) -> dict:
             rim_force.append(obs[i, :end + 1, FORCE].max())
         jumps = np.linalg.norm(np.diff(obj0[i, :end + 1], axis=0), axis=-1)
         thrown += bool(np.any(jumps > THROW))
+        if np.any(tr["speed"][i, :end + 1] > LAUNCH):
+            launched[kind] += 1
         gate = _first(held[i] & (tr["base"][i, :, 4] > 0) & (obj0[i, :, 2] > 0.06))
         if gate >= 0:
             let_go = _first(~held[i, gate:])
@@ -163,6 +179,7 @@ def analyse(tr: dict) -> dict:
         "release_delay_steps": {"median": med(delays), "min": int(min(delays)),
                                 "max": int(max(delays)), "n": len(delays)} if delays else None,
         "thrown": thrown,
+        "launched": {"episodes": sum(launched.values()), "by_outcome": launched},
         "grasp_offset_m": {k: {"median": med(v), "above_1cm": int(np.sum(np.array(v) > 0.01)),
                                "n": len(v)} for k, v in grasp.items()},
     })
@@ -180,20 +197,26 @@ def main(argv: list[str] | None = None) -> int:
                    help=f"finger force limit in N (0: the scene's {GRIP_FORCE:g} N)")
     p.add_argument("--cone", default="", choices=["", "pyramidal", "elliptic"])
     p.add_argument("--impratio", type=float, default=0.0)
+    p.add_argument("--sim-dt", type=float, default=0.0,
+                   help="physics timestep in s (0: the env's 0.01)")
     p.add_argument("--out", default="")
     args = p.parse_args(argv)
-    if args.episodes < 1 or args.noise < 0 or args.grip_force < 0 or args.impratio < 0:
-        p.error("--episodes must be positive; --noise, --grip-force, --impratio >= 0")
+    if args.episodes < 1 or min(args.noise, args.grip_force, args.impratio, args.sim_dt) < 0:
+        p.error("--episodes must be positive; --noise, --grip-force, --impratio, --sim-dt >= 0")
     out = Path(args.out) if args.out else None
     if out is not None and not out.parent.is_dir():
         p.error(f"output folder {out.parent} does not exist")
     core.load_model = _patched_loader(args.grip_force, args.cone, args.impratio)
-    res = analyse(record(args.task, args.controller, args.episodes, args.noise, args.seed))
+    try:
+        res = analyse(record(args.task, args.controller, args.episodes, args.noise, args.seed,
+                             args.sim_dt))
+    except ValueError as e:  # a timestep that does not divide the control substep
+        p.error(str(e))
     doc = {**provenance.stamp(shlex.join(["python", "experiments/grasp_probe.py",
                                           *(argv if argv is not None else sys.argv[1:])])),
            "task": args.task, "controller": args.controller, "noise": args.noise,
            "grip_force_n": args.grip_force or GRIP_FORCE, "cone": args.cone or "scene",
-           "impratio": args.impratio or "scene", **res}
+           "impratio": args.impratio or "scene", "sim_dt": args.sim_dt or "env", **res}
     print(json.dumps(res, indent=1))
     if out is not None:
         out.write_text(json.dumps(doc, indent=1) + "\n")

@@ -344,8 +344,12 @@ def test_grasp_probe_reads_tipping_rims_release_and_grasp_off_a_trajectory():
     obs[2, 11:21, OBJ0_POS.start + 2], obs[2, 21:, OBJ0_POS.start + 2] = rise, 0.17
     obs[2, 60, OBJ0_POS.start] += 0.1
     obs[2, 50, FORCE] = 150.0
+    speed = np.zeros((n, T), np.float32)
+    speed[1, 30] = 3.0  # episode 1 launches its object before it fails
+    speed[2, 99] = 3.0  # episode 2 at its last step (99): counted
+    speed[0, 50] = 3.0  # episode 0 after its success at step 30: not counted
     res = gp.analyse({"obs": obs, "lean": lean, "success": success, "failure": failure,
-                      "base": base})
+                      "base": base, "speed": speed})
     assert (res["success"], res["failure"], res["neither"]) == (1, 1, 1)
     assert res["failures_tipping_while_held"] == 1
     assert res["object0_z_at_lean_median_m"] == pytest.approx(0.21)
@@ -353,6 +357,8 @@ def test_grasp_probe_reads_tipping_rims_release_and_grasp_off_a_trajectory():
     assert res["neither_on_rim"] == 1 and res["neither_on_rim_peak_force_median_n"] == 150.0
     assert res["release_delay_steps"] == {"median": 4.0, "min": 4, "max": 4, "n": 1}
     assert res["thrown"] == 1
+    assert res["launched"] == {"episodes": 2,
+                               "by_outcome": {"success": 0, "failure": 1, "neither": 1}}
     assert res["grasp_offset_m"]["success"] == {"median": pytest.approx(0.02, abs=1e-4),
                                                 "above_1cm": 1, "n": 1}
     # episodes 1 and 2 (the push reads as holding, raised): neither off the grasp point
