@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # train_speed, beside this script
 from ddpgwb_jax import _xla  # noqa: E402
 
 _xla.configure()
@@ -37,6 +38,7 @@ _xla.configure()
 import flax.linen as nn  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+from train_speed import random_image_batch  # noqa: E402
 
 from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.agent.networks import Conv, ImageActor, spatial_softmax  # noqa: E402
@@ -45,7 +47,6 @@ from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.training import agent_for, seed_keys  # noqa: E402
-from ddpgwb_jax.types import Transition  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -110,14 +111,9 @@ def parts(num_seeds: int, dtype: str, size: int, reps: int) -> list[dict]:
     n = cfg.agent.batch_size
 
     def setup(key):
-        k_agent, k_data, k_frames, k_actor = jax.random.split(key, 4)
-        leaves = jax.random.uniform(k_data, (n, 20 + 5 + 20))
-        frames = jax.random.randint(k_frames, (2, n, *shape), 0, 256).astype(jnp.uint8)
-        batch = Transition(obs=leaves[:, :20], action=leaves[:, 20:25] * 2 - 1,
-                           reward=(leaves[:, 0] > 0.9).astype(jnp.float32),
-                           terminated=leaves[:, 1] > 0.9, truncated=leaves[:, 2] > 0.99,
-                           next_obs=leaves[:, 25:], frames=frames[0], next_frames=frames[1])
-        params = actor.init(k_actor, frames[0][:1], leaves[:1, :20])
+        k_agent, k_data, k_actor = jax.random.split(key, 3)
+        batch = random_image_batch(k_data, n, shape)
+        params = actor.init(k_actor, batch.frames[:1], batch.obs[:1])
         return agent.init(k_agent), batch, params
 
     def cnn(params, frames):

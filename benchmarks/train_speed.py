@@ -111,6 +111,17 @@ def update_rate(num_seeds: int, num_updates: int, capacity: int = 100_000, unrol
             "updates_per_s": round(num_seeds * num_updates / seconds)}
 
 
+def random_image_batch(key: jax.Array, n: int, shape: tuple[int, ...]) -> Transition:
+    """`n` random stacking transitions with random uint8 frames of `shape` at s and s'."""
+    k_data, k_frames = jax.random.split(key)
+    leaves = jax.random.uniform(k_data, (n, 20 + 5 + 20))
+    frames = jax.random.randint(k_frames, (2, n, *shape), 0, 256).astype(jnp.uint8)
+    return Transition(obs=leaves[:, :20], action=leaves[:, 20:25] * 2 - 1,
+                      reward=(leaves[:, 0] > 0.9).astype(jnp.float32),
+                      terminated=leaves[:, 1] > 0.9, truncated=leaves[:, 2] > 0.99,
+                      next_obs=leaves[:, 25:], frames=frames[0], next_frames=frames[1])
+
+
 def image_update_rate(num_seeds: int, num_updates: int, dtype: str = "float32",
                       size: int = 128, overrides: tuple = ()) -> dict:
     """Updates/s of the image agent's update (CNN actor, state critic) over vmapped seeds.
@@ -126,14 +137,8 @@ def image_update_rate(num_seeds: int, num_updates: int, dtype: str = "float32",
     n = cfg.agent.batch_size
 
     def setup(key):
-        k_agent, k_data, k_frames = jax.random.split(key, 3)
-        leaves = jax.random.uniform(k_data, (n, 20 + 5 + 20))
-        frames = jax.random.randint(k_frames, (2, n, *shape), 0, 256).astype(jnp.uint8)
-        batch = Transition(obs=leaves[:, :20], action=leaves[:, 20:25] * 2 - 1,
-                           reward=(leaves[:, 0] > 0.9).astype(jnp.float32),
-                           terminated=leaves[:, 1] > 0.9, truncated=leaves[:, 2] > 0.99,
-                           next_obs=leaves[:, 25:], frames=frames[0], next_frames=frames[1])
-        return agent.init(k_agent), batch
+        k_agent, k_data = jax.random.split(key)
+        return agent.init(k_agent), random_image_batch(k_data, n, shape)
 
     def run(agent_state, batch):
         def body(agent_state, _):
