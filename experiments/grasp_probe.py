@@ -22,8 +22,9 @@ steps, with N(0, noise) added to every action, records every step and reads off:
   before the end (faster than a fall from any height the task lets go at), with their outcomes.
 
 `--grip-force N` (the finger servo's force limit; also its gain, scaled from 20 N),
-`--cone elliptic --impratio R` and `--sim-dt S` (the physics timestep) change the loaded scene for
-the run, to show what a different
+`--cone elliptic --impratio R`, `--sim-dt S` (the physics timestep) and `--wall-mm T` (the blue
+cup's collision walls T mm thick, grown outward from their inner faces) change the loaded scene
+for the run, to show what a different
 grip does; the defaults leave the scene as committed. Writes `--out` (JSON with card, date,
 command and git revision) and prints a summary.
 """
@@ -61,12 +62,36 @@ THROW = 0.05  # m in one env step (0.06 s): faster than any commanded motion (0.
 LAUNCH = 2.5  # m/s: faster than a free fall of 0.3 m (2.4 m/s), higher than any release
 
 
-def _patched_loader(grip_force: float, cone: str, impratio: float):
-    """`core.load_model` with the gripper and friction settings of this probe."""
+BLUE_INNER = 0.029  # m: the blue cup's inner half-width, where its collision walls begin
+
+
+def _thick_walls(scene: str, config, wall: float) -> mujoco.MjModel:
+    """The scene with the blue cup's collision walls `wall` m thick, grown outward.
+
+    Their inner faces stay where they are; compiled with the config's timestep.
+    """
+    spec = mujoco.MjSpec.from_file(str(iiwa.SCENES_DIR / scene))
+    h = wall / 2
+    for side, sign in (("x", 1), ("x", -1), ("y", 1), ("y", -1)):
+        g = spec.geom(f"blue_cup_{'p' if sign > 0 else 'n'}{side}")
+        axis = 0 if side == "x" else 1
+        size, pos = list(g.size), list(g.pos)
+        size[axis] = h
+        pos[axis] = sign * (BLUE_INNER + h)
+        if side == "x":  # the x walls also close the corners
+            size[1] = BLUE_INNER + wall
+        g.size, g.pos = size, pos
+    m = spec.compile()
+    m.opt.timestep = config.sim_dt
+    return m
+
+
+def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float = 0.0):
+    """`core.load_model` with the gripper, friction and wall settings of this probe."""
     load = core.load_model
 
     def loader(scene, config):
-        m = load(scene, config)
+        m = _thick_walls(scene, config, wall) if wall else load(scene, config)
         if grip_force:
             a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "gripper")
             ratio = grip_force / GRIP_FORCE
@@ -199,14 +224,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--impratio", type=float, default=0.0)
     p.add_argument("--sim-dt", type=float, default=0.0,
                    help="physics timestep in s (0: the env's 0.01)")
+    p.add_argument("--wall-mm", type=float, default=0.0,
+                   help="blue cup collision walls this thick, grown outward (0: the scene's 3)")
     p.add_argument("--out", default="")
     args = p.parse_args(argv)
-    if args.episodes < 1 or min(args.noise, args.grip_force, args.impratio, args.sim_dt) < 0:
-        p.error("--episodes must be positive; --noise, --grip-force, --impratio, --sim-dt >= 0")
+    if args.episodes < 1 or min(args.noise, args.grip_force, args.impratio, args.sim_dt,
+                                args.wall_mm) < 0:
+        p.error("--episodes must be positive; --noise, --grip-force, --impratio, --sim-dt, "
+                "--wall-mm >= 0")
+    if args.wall_mm and args.task == "stacking":
+        p.error("--wall-mm changes the blue cup: a cup task only (block_cup, cup_cup)")
     out = Path(args.out) if args.out else None
     if out is not None and not out.parent.is_dir():
         p.error(f"output folder {out.parent} does not exist")
-    core.load_model = _patched_loader(args.grip_force, args.cone, args.impratio)
+    core.load_model = _patched_loader(args.grip_force, args.cone, args.impratio,
+                                      args.wall_mm / 1000)
     try:
         res = analyse(record(args.task, args.controller, args.episodes, args.noise, args.seed,
                              args.sim_dt))
@@ -216,7 +248,8 @@ def main(argv: list[str] | None = None) -> int:
                                           *(argv if argv is not None else sys.argv[1:])])),
            "task": args.task, "controller": args.controller, "noise": args.noise,
            "grip_force_n": args.grip_force or GRIP_FORCE, "cone": args.cone or "scene",
-           "impratio": args.impratio or "scene", "sim_dt": args.sim_dt or "env", **res}
+           "impratio": args.impratio or "scene", "sim_dt": args.sim_dt or "env",
+           "wall_mm": args.wall_mm or "scene", **res}
     print(json.dumps(res, indent=1))
     if out is not None:
         out.write_text(json.dumps(doc, indent=1) + "\n")

@@ -400,3 +400,25 @@ def test_q_probe_reads_the_critic_of_a_checkpoint(tmp_path):
     for kind in ("success", "failure", "time_out"):
         if kind in row:
             assert 0.0 < row[kind]["q_mu_first"] < 1.0  # a sigmoid critic's value
+
+
+def test_grasp_probe_thickens_the_blue_cup_walls_outward_only():
+    import grasp_probe as gp
+    import numpy as np
+
+    from ddpgwb_jax.envs.core import EnvConfig, load_model
+
+    cfg = EnvConfig()
+    scene = load_model("block_cup.xml", cfg)
+    same, thick = (gp._thick_walls("block_cup.xml", cfg, w) for w in (0.003, 0.008))
+    for name in ("blue_cup_px", "blue_cup_nx", "blue_cup_py", "blue_cup_ny"):
+        # at the scene's own 3 mm the walls are the scene's
+        assert np.allclose(same.geom(name).size, scene.geom(name).size)
+        assert np.allclose(same.geom(name).pos, scene.geom(name).pos)
+        axis = 0 if name[-1] == "x" else 1
+        g = thick.geom(name)
+        inner = abs(g.pos[axis]) - g.size[axis]
+        assert inner == pytest.approx(gp.BLUE_INNER) and 2 * g.size[axis] == pytest.approx(0.008)
+    assert np.allclose(thick.body_mass, scene.body_mass)
+    assert np.allclose(thick.body_inertia, scene.body_inertia)
+    assert thick.opt.timestep == cfg.sim_dt
