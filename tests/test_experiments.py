@@ -422,3 +422,18 @@ def test_grasp_probe_thickens_the_blue_cup_walls_outward_only():
     assert np.allclose(thick.body_mass, scene.body_mass)
     assert np.allclose(thick.body_inertia, scene.body_inertia)
     assert thick.opt.timestep == cfg.sim_dt
+
+
+def test_grasp_probe_scales_the_arm_torque_limits_only():
+    import grasp_probe as gp
+    import numpy as np
+
+    from ddpgwb_jax.envs import iiwa
+    from ddpgwb_jax.envs.core import EnvConfig, load_model
+
+    scene = load_model("block_cup.xml", EnvConfig())
+    weak = gp._patched_loader(0.0, "", 0.0, 0.0, 0.5)("block_cup.xml", EnvConfig())
+    arm = [scene.actuator(n).id for n in iiwa.ARM_JOINTS]
+    assert np.allclose(weak.actuator_forcerange[arm], 0.5 * scene.actuator_forcerange[arm])
+    grip = scene.actuator("gripper").id
+    assert np.allclose(weak.actuator_forcerange[grip], scene.actuator_forcerange[grip])
