@@ -23,9 +23,10 @@ steps, with N(0, noise) added to every action, records every step and reads off:
 
 `--grip-force N` (the finger servo's force limit; also its gain, scaled from 20 N),
 `--cone elliptic --impratio R`, `--sim-dt S` (the physics timestep), `--wall-mm T` (the blue
-cup's collision walls T mm thick, grown outward from their inner faces) and `--arm-force F` (the
-arm servos' torque limits times F) change the loaded scene for the run, to show what a different
-grip does; the defaults leave the scene as committed. Writes `--out` (JSON with card, date,
+cup's collision walls T mm thick, grown outward from their inner faces), `--arm-force F` (the
+arm servos' torque limits times F) and `--iterations N` (the constraint solver's) change the
+loaded scene for the run, to show what a different grip or contact model does; the defaults
+leave the scene as committed. Writes `--out` (JSON with card, date,
 command and git revision) and prints a summary.
 """
 
@@ -87,12 +88,15 @@ def _thick_walls(scene: str, config, wall: float) -> mujoco.MjModel:
 
 
 def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float = 0.0,
-                    arm_force: float = 0.0):
+                    arm_force: float = 0.0, iterations: int = 0):
     """`core.load_model` with the gripper, arm, friction and wall settings of this probe."""
     load = core.load_model
 
     def loader(scene, config):
         m = _thick_walls(scene, config, wall) if wall else load(scene, config)
+        if iterations:  # the constraint solver's iterations (and its line search's)
+            m.opt.iterations = iterations
+            m.opt.ls_iterations = max(m.opt.ls_iterations, iterations)
         if arm_force:  # the arm's joint servos' torque limits, scaled
             for name in iiwa.ARM_JOINTS:
                 a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
@@ -229,6 +233,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--impratio", type=float, default=0.0)
     p.add_argument("--sim-dt", type=float, default=0.0,
                    help="physics timestep in s (0: the env's 0.01)")
+    p.add_argument("--iterations", type=int, default=0,
+                   help="constraint solver iterations (0: the scene's)")
     p.add_argument("--arm-force", type=float, default=0.0,
                    help="scale of the arm servos' torque limits (0: the scene's)")
     p.add_argument("--wall-mm", type=float, default=0.0,
@@ -236,16 +242,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="")
     args = p.parse_args(argv)
     if args.episodes < 1 or min(args.noise, args.grip_force, args.impratio, args.sim_dt,
-                                args.wall_mm, args.arm_force) < 0:
+                                args.wall_mm, args.arm_force, args.iterations) < 0:
         p.error("--episodes must be positive; --noise, --grip-force, --impratio, --sim-dt, "
-                "--wall-mm, --arm-force >= 0")
+                "--wall-mm, --arm-force, --iterations >= 0")
     if args.wall_mm and args.task == "stacking":
         p.error("--wall-mm changes the blue cup: a cup task only (block_cup, cup_cup)")
     out = Path(args.out) if args.out else None
     if out is not None and not out.parent.is_dir():
         p.error(f"output folder {out.parent} does not exist")
     core.load_model = _patched_loader(args.grip_force, args.cone, args.impratio,
-                                      args.wall_mm / 1000, args.arm_force)
+                                      args.wall_mm / 1000, args.arm_force, args.iterations)
     try:
         res = analyse(record(args.task, args.controller, args.episodes, args.noise, args.seed,
                              args.sim_dt))
@@ -257,6 +263,7 @@ def main(argv: list[str] | None = None) -> int:
            "grip_force_n": args.grip_force or GRIP_FORCE, "cone": args.cone or "scene",
            "impratio": args.impratio or "scene", "sim_dt": args.sim_dt or "env",
            "wall_mm": args.wall_mm or "scene", "arm_force_scale": args.arm_force or 1.0,
+           "iterations": args.iterations or "scene",
            **res}
     print(json.dumps(res, indent=1))
     if out is not None:

@@ -424,7 +424,7 @@ def test_grasp_probe_thickens_the_blue_cup_walls_outward_only():
     assert thick.opt.timestep == cfg.sim_dt
 
 
-def test_grasp_probe_scales_the_arm_torque_limits_only():
+def test_grasp_probe_scales_the_arm_torque_limits_and_sets_the_solver_iterations():
     import grasp_probe as gp
     import numpy as np
 
@@ -432,7 +432,8 @@ def test_grasp_probe_scales_the_arm_torque_limits_only():
     from ddpgwb_jax.envs.core import EnvConfig, load_model
 
     scene = load_model("block_cup.xml", EnvConfig())
-    weak = gp._patched_loader(0.0, "", 0.0, 0.0, 0.5)("block_cup.xml", EnvConfig())
+    weak = gp._patched_loader(0.0, "", 0.0, 0.0, 0.5, 30)("block_cup.xml", EnvConfig())
+    assert weak.opt.iterations == 30 and scene.opt.iterations == 6
     arm = [scene.actuator(n).id for n in iiwa.ARM_JOINTS]
     assert np.allclose(weak.actuator_forcerange[arm], 0.5 * scene.actuator_forcerange[arm])
     grip = scene.actuator("gripper").id
