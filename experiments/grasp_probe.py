@@ -34,6 +34,7 @@ import argparse
 import json
 import shlex
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -118,9 +119,10 @@ def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float =
 
 def record(task: str, controller: str, episodes: int, noise: float, seed: int,
            sim_dt: float = 0.0) -> dict:
-    """Every step of `episodes` episodes (observation, leans, flags, actions, object 0's speed).
+    """(every step of `episodes` episodes, env steps per second after the compiling batch).
 
-    `sim_dt` > 0 replaces the env's physics timestep.
+    The steps hold the observation, leans, flags, actions and object 0's speed; the rate is
+    None for a single batch. `sim_dt` > 0 replaces the env's physics timestep.
     """
     config = EnvConfig(episode_length=HORIZON)
     if sim_dt:
@@ -148,8 +150,15 @@ def record(task: str, controller: str, episodes: int, noise: float, seed: int,
     run = jax.jit(jax.vmap(episode))
     keys = jax.random.split(jax.random.key(seed), episodes)
     chunk = 16
-    parts = [jax.device_get(run(keys[i:i + chunk])) for i in range(0, episodes, chunk)]
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    parts, stepped, t0 = [], 0, 0.0
+    for i in range(0, episodes, chunk):
+        parts.append(jax.device_get(run(keys[i:i + chunk])))
+        if i == 0:  # the first batch compiles; the rate counts the others
+            t0 = time.perf_counter()
+        else:
+            stepped += len(keys[i:i + chunk]) * HORIZON
+    rate = stepped / (time.perf_counter() - t0) if stepped else None
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}, rate
 
 
 def _first(mask: np.ndarray) -> int:
@@ -253,8 +262,12 @@ def main(argv: list[str] | None = None) -> int:
     core.load_model = _patched_loader(args.grip_force, args.cone, args.impratio,
                                       args.wall_mm / 1000, args.arm_force, args.iterations)
     try:
-        res = analyse(record(args.task, args.controller, args.episodes, args.noise, args.seed,
-                             args.sim_dt))
+        tr, rate = record(args.task, args.controller, args.episodes, args.noise, args.seed,
+                          args.sim_dt)
+        res = analyse(tr)
+        # env steps per second after the first batch of 16 episodes (which compiles), every
+        # episode stepped to the horizon: this machine's cost of the scene as loaded
+        res["env_steps_per_s"] = None if rate is None else round(rate, 1)
     except ValueError as e:  # a timestep that does not divide the control substep
         p.error(str(e))
     doc = {**provenance.stamp(shlex.join(["python", "experiments/grasp_probe.py",
