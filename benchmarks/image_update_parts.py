@@ -106,17 +106,19 @@ def parts(num_seeds: int, dtype: str, size: int, reps: int) -> list[dict]:
     base = make_controller("stacking")
     shape = (2, size, size, 3)
     agent = agent_for(cfg, env, [base], image_shape=shape)
-    actor = ImageActor(act_dim=env.act_dim, hidden=(cfg.agent.hidden,) * 2, dtype=dtype)
-    convs = _Convs(channels=actor.channels, dtype=dtype)
+    convs = _Convs(channels=ImageActor.channels, dtype=dtype)
     n = cfg.agent.batch_size
 
     def setup(key):
-        k_agent, k_data, k_actor = jax.random.split(key, 3)
+        k_agent, k_data = jax.random.split(key)
         batch = random_image_batch(k_data, n, shape)
-        params = actor.init(k_actor, batch.frames[:1], batch.obs[:1])
-        return agent.init(k_agent), batch, params
+        agent_state = agent.init(k_agent)
+        return agent_state, batch, agent_state.actor_params  # the actor's parameters, moved
 
-    def cnn(params, frames):
+    def mu(params, batch):  # the agent's own actor
+        return agent.act(params, batch.obs, batch.frames)
+
+    def cnn(params, frames):  # its convolutions and spatial softmax, on its parameters
         conv_params = {k: v for k, v in params["params"].items() if k.startswith("Conv_")}
         return convs.apply({"params": conv_params}, frames)
 
@@ -132,12 +134,12 @@ def parts(num_seeds: int, dtype: str, size: int, reps: int) -> list[dict]:
 
     def actor_forward(state):
         agent_state, batch, params = state
-        mu = actor.apply(params, batch.frames, batch.obs)
-        return agent_state, batch._replace(obs=batch.obs + 1e-9 * jnp.mean(mu)), params
+        a = mu(params, batch)
+        return agent_state, batch._replace(obs=batch.obs + 1e-9 * jnp.mean(a)), params
 
     def actor_forward_backward(state):
         agent_state, batch, params = state
-        g = jax.grad(lambda p: jnp.mean(actor.apply(p, batch.frames, batch.obs)))(params)
+        g = jax.grad(lambda p: jnp.mean(mu(p, batch)))(params)
         return agent_state, batch, jax.tree.map(lambda p, d: p - 1e-9 * d, params, g)
 
     def cnn_forward(state):

@@ -3,7 +3,8 @@
 A finished run writes `policy.msgpack` next to its `config.json`: the best actor parameters of
 every seed. `load_policy` rebuilds the run's actor from its config and closes over one seed's
 parameters, giving the same `obs -> action` (or `(obs, frames) -> action` for image policies)
-functions that evaluation uses for base controllers.
+functions that evaluation uses for base controllers. `load_training_state` reads a run's whole
+checkpoint (critic and replay buffer too), for the probes that look inside a run.
 """
 
 import json
@@ -65,3 +66,39 @@ def load_policy(run_dir: str | Path, seed_index: int = 0) -> TrainedPolicy:
     params = jax.tree.map(lambda x: x[seed_index], params)
     return TrainedPolicy(cfg=cfg, act=lambda *obs: agent.act(params, *obs), image=image,
                          params=params, apply=agent.act)
+
+
+class TrainingState(NamedTuple):
+    """A run's whole training state, read back from its checkpoint (for probes)."""
+
+    cfg: TrainConfig
+    env: object
+    controllers: tuple
+    trainer: object  # `training.Trainer` of the run
+    state: object  # the TrainState pytree, leading axis [seeds]
+    meta: dict  # the checkpoint's meta (evaluations done, timings, command)
+
+
+def load_training_state(run_dir: str | Path, env=None, controllers=None) -> TrainingState:
+    """A state-policy run's checkpoint (`checkpoint.msgpack`: agent, replay buffer, best actor).
+
+    `env` and `controllers` replace the task's, as in `runner.run` (tests use a toy env); by
+    default they are built from the run's config as the trainer builds them. (An image run's
+    checkpoint holds no frames: the runner re-renders them on resume.)
+
+    Raises:
+      FileNotFoundError: no checkpoint in run_dir.
+      ValueError: a checkpoint of another config.
+    """
+    from ddpgwb_jax.runner import CHECKPOINT
+    from ddpgwb_jax.training import make_env_and_controllers, make_train, seed_keys
+
+    run_dir = Path(run_dir)
+    cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
+    if env is None:
+        env, default_controllers = make_env_and_controllers(cfg)
+        controllers = default_controllers if controllers is None else controllers
+    trainer = make_train(cfg, env, controllers)
+    template = jax.eval_shape(jax.vmap(trainer.init), seed_keys(cfg))
+    state, meta = checkpoint.restore(run_dir / CHECKPOINT, template)
+    return TrainingState(cfg, env, tuple(controllers), trainer, state, meta)

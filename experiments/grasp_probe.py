@@ -64,13 +64,10 @@ THROW = 0.05  # m in one env step (0.06 s): faster than any commanded motion (0.
 LAUNCH = 2.5  # m/s: faster than a free fall of 0.3 m (2.4 m/s), higher than any release
 
 
-BLUE_INNER = 0.029  # m: the blue cup's inner half-width, where its collision walls begin
-
-
 def _thick_walls(scene: str, config, wall: float) -> mujoco.MjModel:
     """The scene with the blue cup's collision walls `wall` m thick, grown outward.
 
-    Their inner faces stay where they are; compiled with the config's timestep.
+    Their inner faces stay where the scene has them; compiled with the config's timestep.
     """
     spec = mujoco.MjSpec.from_file(str(iiwa.SCENES_DIR / scene))
     h = wall / 2
@@ -78,10 +75,11 @@ def _thick_walls(scene: str, config, wall: float) -> mujoco.MjModel:
         g = spec.geom(f"blue_cup_{'p' if sign > 0 else 'n'}{side}")
         axis = 0 if side == "x" else 1
         size, pos = list(g.size), list(g.pos)
+        inner = abs(pos[axis]) - size[axis]  # the wall's inner face, kept
         size[axis] = h
-        pos[axis] = sign * (BLUE_INNER + h)
+        pos[axis] = sign * (inner + h)
         if side == "x":  # the x walls also close the corners
-            size[1] = BLUE_INNER + wall
+            size[1] = inner + wall
         g.size, g.pos = size, pos
     m = spec.compile()
     m.opt.timestep = config.sim_dt
@@ -118,16 +116,14 @@ def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float =
 
 
 def record(task: str, controller: str, episodes: int, noise: float, seed: int,
-           sim_dt: float = 0.0) -> dict:
+           sim_dt: float = 0.0) -> tuple[dict, float | None]:
     """(every step of `episodes` episodes, env steps per second after the compiling batch).
 
     The steps hold the observation, leans, flags, actions and object 0's speed; the rate is
     None for a single batch. `sim_dt` > 0 replaces the env's physics timestep.
     """
-    config = EnvConfig(episode_length=HORIZON)
-    if sim_dt:
-        config = EnvConfig(episode_length=HORIZON, sim_dt=sim_dt)
-    env = make_env(task, config)
+    timestep = {"sim_dt": sim_dt} if sim_dt else {}
+    env = make_env(task, EnvConfig(episode_length=HORIZON, **timestep))
     dof0 = int(env.ids.object_dof[0])
     law = make_controller(task, controller)
 

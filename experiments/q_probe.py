@@ -27,13 +27,14 @@ _xla.configure()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ddpgwb_jax import checkpoint, provenance  # noqa: E402
+from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.config import from_dict  # noqa: E402
 from ddpgwb_jax.episode import run_episode  # noqa: E402
+from ddpgwb_jax.policies import load_training_state  # noqa: E402
 from ddpgwb_jax.runner import CHECKPOINT  # noqa: E402
-from ddpgwb_jax.training import make_env_and_controllers, make_train, seed_keys  # noqa: E402
 
 AUC_STEPS = (0, 20, 40)
+OUTCOMES = ("success", "failure", "time_out")
 BEFORE_END = 10
 
 
@@ -48,20 +49,20 @@ def auc(pos: np.ndarray, neg: np.ndarray) -> float | None:
 def summarise(q_mu: np.ndarray, q_base: np.ndarray, outcome: np.ndarray,
               end: np.ndarray) -> dict:
     """Statistics of one seed: q_* [E, T] per step, outcome [E] str, end [E] last step index."""
-    out = {"episodes": {k: int(np.sum(outcome == k)) for k in ("success", "failure", "time_out")}}
-    rows = np.arange(len(end))
+    out = {"episodes": {k: int(np.sum(outcome == k)) for k in OUTCOMES}}
     live = np.arange(q_mu.shape[1])[None, :] <= end[:, None]
-    for kind in ("success", "failure", "time_out"):
+
+    def episode_mean(q):  # [E]: each episode's mean over its own steps
+        return np.sum(np.where(live, q, 0.0), 1) / np.sum(live, 1)
+
+    per_episode = {"q_mu_first": q_mu[:, 0], "q_mu_mean": episode_mean(q_mu),
+                   f"q_mu_{BEFORE_END}_before_end":
+                       q_mu[np.arange(len(end)), np.maximum(end - BEFORE_END, 0)],
+                   "q_base_mean": episode_mean(q_base)}
+    for kind in OUTCOMES:
         sel = outcome == kind
-        if not sel.any():
-            continue
-        mean_over = np.sum(np.where(live, q_mu, 0.0), 1) / np.sum(live, 1)
-        before = q_mu[rows, np.maximum(end - BEFORE_END, 0)]
-        out[kind] = {"q_mu_first": round(float(q_mu[sel, 0].mean()), 4),
-                     "q_mu_mean": round(float(mean_over[sel].mean()), 4),
-                     f"q_mu_{BEFORE_END}_before_end": round(float(before[sel].mean()), 4),
-                     "q_base_mean": round(float((np.sum(np.where(live, q_base, 0.0), 1)
-                                                 / np.sum(live, 1))[sel].mean()), 4)}
+        if sel.any():
+            out[kind] = {k: round(float(v[sel].mean()), 4) for k, v in per_episode.items()}
     won = outcome == "success"
     out["auc_success_vs_rest"] = {}
     for t in AUC_STEPS:
@@ -77,14 +78,10 @@ def probe(run_dir: Path, episodes: int, seed: int = 12345, env=None, controllers
     `env` and `controllers` replace the task's, as in `runner.run` (tests use a toy env).
     """
     cfg = from_dict(json.loads((run_dir / "config.json").read_text()))
-    if env is None:
-        env, controllers = make_env_and_controllers(cfg)
-    trainer = make_train(cfg, env, controllers)
-    if trainer.agent.q is None:
+    if cfg.algo != "ddpgwb":  # the others' critics are not Q(obs, action) or not exposed
         raise ValueError(f"{run_dir} is a run of algo={cfg.algo}, whose critic this probe "
                          "cannot read (it needs an observation critic: ddpgwb)")
-    template = jax.eval_shape(jax.vmap(trainer.init), seed_keys(cfg))
-    state, meta = checkpoint.restore(run_dir / CHECKPOINT, template)
+    cfg, env, controllers, trainer, state, meta = load_training_state(run_dir, env, controllers)
     horizon, base = cfg.episode_length, controllers[0]
 
     def episode(actor, critic, key):
@@ -134,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     for s, row in doc["seeds"].items():
         print(f"seed {s}: {row['episodes']}  AUC(success vs rest) at steps "
               f"{row['auc_success_vs_rest']}")
-        for kind in ("success", "failure", "time_out"):
+        for kind in OUTCOMES:
             if kind in row:
                 print(f"  {kind}: {row[kind]}")
     if args.out:

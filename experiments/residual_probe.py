@@ -26,10 +26,10 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ddpgwb_jax import checkpoint, provenance  # noqa: E402
+from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.config import from_dict  # noqa: E402
+from ddpgwb_jax.policies import load_training_state  # noqa: E402
 from ddpgwb_jax.runner import CHECKPOINT  # noqa: E402
-from ddpgwb_jax.training import make_env_and_controllers, make_train, seed_keys  # noqa: E402
 
 AXES = ("x", "y", "z", "yaw", "grip")
 
@@ -41,15 +41,9 @@ def corrections(run_dir: Path, last: int, seed_index: int = 0, env=None,
     `env` and `controllers` replace the task's, as in `runner.run` (tests use a toy env).
     """
     cfg_dict = json.loads((run_dir / "config.json").read_text())
-    cfg = from_dict(cfg_dict)
-    if cfg.algo != "residual":
-        raise ValueError(f"{run_dir} is a run of algo={cfg.algo}, not residual")
-    if env is None:  # the run's own env and controllers, built as the trainer builds them
-        env, default_controllers = make_env_and_controllers(cfg)
-        controllers = default_controllers if controllers is None else controllers
-    trainer = make_train(cfg, env, controllers)
-    template = jax.eval_shape(jax.vmap(trainer.init), seed_keys(cfg))
-    state, meta = checkpoint.restore(run_dir / CHECKPOINT, template)
+    if from_dict(cfg_dict).algo != "residual":
+        raise ValueError(f"{run_dir} is a run of algo={cfg_dict['algo']}, not residual")
+    _, env, controllers, trainer, state, meta = load_training_state(run_dir, env, controllers)
     params = jax.tree.map(lambda x: x[seed_index], state.agent.actor_params)
     replay = jax.tree.map(lambda x: x[seed_index], state.replay)
     size, ptr = int(replay.size), int(replay.ptr)

@@ -418,7 +418,10 @@ def test_grasp_probe_thickens_the_blue_cup_walls_outward_only():
         axis = 0 if name[-1] == "x" else 1
         g = thick.geom(name)
         inner = abs(g.pos[axis]) - g.size[axis]
-        assert inner == pytest.approx(gp.BLUE_INNER) and 2 * g.size[axis] == pytest.approx(0.008)
+        assert inner == pytest.approx(0.029) and 2 * g.size[axis] == pytest.approx(0.008)
+        # the blue cup's inner half-width: its 5.8 cm interior (SPEC §1)
+        s = scene.geom(name)
+        assert abs(s.pos[axis]) - s.size[axis] == pytest.approx(0.029)
     assert np.allclose(thick.body_mass, scene.body_mass)
     assert np.allclose(thick.body_inertia, scene.body_inertia)
     assert thick.opt.timestep == cfg.sim_dt
