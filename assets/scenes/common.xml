@@ -3,7 +3,8 @@
   Robot base at the origin, table top at z = 0.
 
   Options are chosen for MJX speed while a grasp still holds and a stack still stands:
-  implicitfast integration, Newton with few iterations, pyramidal friction cones.
+  implicitfast integration, Newton with few iterations (the cup scenes raise them to 30),
+  pyramidal friction cones.
 -->
 <mujocoinclude>
   <option timestep="0.01" integrator="implicitfast" solver="Newton" iterations="6"
