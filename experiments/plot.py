@@ -4,7 +4,7 @@
 
 Writes results/<experiment>/table.md for table1, ensemble, no_target_actor and images (ours,
 mean ± std over the seeds found, next to the paper's numbers; cells without results show "—"),
-results/controllers/table.md (the default controllers' rows of results/base_controllers.json)
+results/controllers/table.md (the default controllers' rows of results/base_controllers*.json)
 and results/controllers/all.md (every row), and docs/figures/learning_curves.png and
 docs/figures/ensemble.png.
 """
@@ -123,26 +123,39 @@ def images_md() -> str:
 
 
 def controllers_md(only_default: bool) -> str:
-    """The base-controller profile (results/base_controllers.json) as a markdown table."""
-    path = common.RESULTS / "base_controllers.json"
-    if not path.exists():
+    """The base-controller profiles (results/base_controllers*.json) as one markdown table.
+
+    A profile file may hold some tasks or controllers only (a partial re-measure); each file's
+    rows replace the rows of the files before it (in name order) with the same task,
+    controller, step limit and noise, and the note under the table names every file's source.
+    """
+    paths = sorted(common.RESULTS.glob("base_controllers*.json"))
+    if not paths:
         return "No results yet.\n"
-    doc = json.loads(path.read_text())
-    reasons = list(doc["rows"][0]["failures"])  # in the profile's own order
+    rows, notes = {}, []
+    for path in paths:
+        doc = json.loads(path.read_text())
+        for r in doc["rows"]:
+            rows[(r["task"], r["controller"], r["episode_length"], r["sigma"])] = (r, path.name)
+        notes.append(f"`{path.name}`: {doc['episodes']} episodes per row; {doc['card']}, "
+                     f"{doc['date']}, commit {doc['git_revision'][:7]}: `{doc['command']}`"
+                     + (f" ({doc['note']})" if doc.get("note") else "") + ".")
+    order = {t: i for i, t in enumerate(TASK_TITLES)}
+    ordered = sorted(rows.values(), key=lambda rp: order.get(rp[0]["task"], len(order)))
+    reasons = list(ordered[0][0]["failures"])  # in the profile's own order
     head = ("| task | controller | steps | σ | success | misbehaviour | mean steps | "
-            + " | ".join(r.replace("_", " ") for r in reasons) + " |")
+            + " | ".join(r.replace("_", " ") for r in reasons) + " | file |")
     lines = [head, "|---" * (head.count("|") - 1) + "|"]
-    for r in doc["rows"]:
+    for r, name in ordered:
         if only_default and r["controller"] != "default":
             continue
         steps = "-" if r["mean_steps"] is None else f"{r['mean_steps']:.1f}"
         lines.append(f"| {TASK_TITLES[r['task']]} | {r['controller']} | {r['episode_length']} | "
                      f"{r['sigma']:g} | {100 * r['success_rate']:.1f}% | "
                      f"{100 * r['misbehaviour_rate']:.1f}% | {steps} | "
-                     + " | ".join(f"{100 * r['failures'][k]:.1f}%" for k in reasons) + " |")
-    note = (f"{doc['episodes']} episodes per row; {doc['card']}, {doc['date']}, commit "
-            f"{doc['git_revision'][:7]}: `{doc['command']}`.")
-    return "\n".join(lines) + "\n\n" + note + "\n"
+                     + " | ".join(f"{100 * r['failures'][k]:.1f}%" for k in reasons)
+                     + f" | {name.removesuffix('.json')} |")
+    return "\n".join(lines) + "\n\n" + "\n".join(notes) + "\n"
 
 
 def _with_cards(lines: list[str], seen: set[str]) -> str:

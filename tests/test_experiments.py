@@ -192,6 +192,34 @@ def test_table_cells_mark_a_trained_cell_with_one_seed_as_partial():
     assert plot.stat([], "test_success") == "—"
 
 
+def test_controller_table_takes_each_row_from_the_latest_profile(tmp_path, monkeypatch):
+    def row(task, sigma, success):
+        return {"task": task, "controller": "default", "episode_length": 100, "sigma": sigma,
+                "episodes": 10, "success_rate": success, "misbehaviour_rate": 0.0,
+                "mean_steps": 70.0, "failures": {"tipped": 0.0, "time_out": 1.0 - success}}
+
+    def profile(name, rows, **extra):
+        doc = {"card": "cpu", "date": "2026-12-21", "command": f"make {name}",
+               "git_revision": "abcdef0123", "episodes": 10, "rows": rows, **extra}
+        (tmp_path / name).write_text(json.dumps(doc))
+
+    profile("base_controllers.json", [row("stacking", 0.0, 0.9), row("cup_cup", 0.0, 0.3)],
+            note="stale cups")
+    profile("base_controllers_cups.json", [row("cup_cup", 0.0, 0.5)])
+    monkeypatch.setattr(common, "RESULTS", tmp_path)
+    lines = plot.controllers_md(only_default=True).splitlines()
+    rows = [ln for ln in lines if ln.startswith("| stacking") or ln.startswith("| cup-cup")]
+    assert rows == [
+        "| stacking | default | 100 | 0 | 90.0% | 0.0% | 70.0 | 0.0% | 10.0% | base_controllers |",
+        "| cup-cup | default | 100 | 0 | 50.0% | 0.0% | 70.0 | 0.0% | 50.0% | base_controllers_cups |",
+    ]
+    assert "`base_controllers.json`: 10 episodes per row; cpu, 2026-12-21, commit abcdef0: " \
+           "`make base_controllers.json` (stale cups)." in lines
+    assert any(ln.startswith("`base_controllers_cups.json`") for ln in lines)
+    monkeypatch.setattr(common, "RESULTS", tmp_path / "none")
+    assert plot.controllers_md(only_default=True) == "No results yet.\n"
+
+
 def test_cli_errors(capsys):
     assert common.main("table1", ["--tasks", "stackin"]) == 2
     assert "unknown task 'stackin'" in capsys.readouterr().err
