@@ -100,12 +100,16 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=250)
     p.add_argument("--repeats", type=int, default=1, help="runs of --envs x --steps per cell")
     p.add_argument("--tasks", default=",".join(TASK_NAMES))
+    p.add_argument("--modes", default=",".join(MODES), help="action sources, comma-separated")
     p.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "stress.json"))
     args = p.parse_args()
     tasks = args.tasks.split(",")
     bad = [t for t in tasks if t not in TASK_NAMES]
     if bad:
         p.error(f"unknown task {bad[0]!r}; valid tasks: {', '.join(TASK_NAMES)}")
+    modes = args.modes.split(",")
+    if any(m not in MODES for m in modes):
+        p.error(f"unknown action source in {args.modes!r}; valid: {', '.join(MODES)}")
     if jax.default_backend() == "cpu" and args.envs > 64:
         p.error("on the CPU keep --envs at most 64 (XLA:CPU stalls on larger MJX batches)")
     rows = []
@@ -113,7 +117,7 @@ def main() -> int:
           "| beyond 2 m | lowest object z (m) | worst penetration (mm) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for task in tasks:
-        for mode in MODES:
+        for mode in modes:
             fn = make_stress(task, args.envs, args.steps, mode)
             total = None
             for r in range(args.repeats):
@@ -131,8 +135,10 @@ def main() -> int:
                   f"{row['nonfinite']} | {row['unstable']} | {row['through_table']} | "
                   f"{row['beyond_2m']} | {row['lowest_object_z']:.4f} | "
                   f"{1000 * row['worst_penetration']:.1f} |", flush=True)
-    doc = {**provenance.stamp(), "rows": rows}
-    Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
+            # after every row, so that a run stopped early keeps the rows it finished
+            done = len(rows) == len(tasks) * len(modes)
+            doc = {**provenance.stamp(), "complete": done, "rows": rows}
+            Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0
 
