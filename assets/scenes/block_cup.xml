@@ -2,10 +2,7 @@
 <mujoco model="block_cup">
   <compiler angle="radian" autolimits="true"/>
   <include file="common.xml"/>
-  <!-- A held object pressed onto a cup rim needs a converged contact solve: with common.xml's 6
-       Newton iterations the unfinished answer throws the object or tips both cups
-       (BENCHMARKS.md, "What throws an object"). Stacking, with no rim, keeps 6. -->
-  <option iterations="30" ls_iterations="30"/>
+  <include file="cup_solver.xml"/>
   <include file="../iiwa14/iiwa14.xml"/>
   <worldbody>
     <body name="object0" pos="0.5 0.1 0.025">

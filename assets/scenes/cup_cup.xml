@@ -2,10 +2,7 @@
 <mujoco model="cup_cup">
   <compiler angle="radian" autolimits="true"/>
   <include file="common.xml"/>
-  <!-- A held object pressed onto a cup rim needs a converged contact solve: with common.xml's 6
-       Newton iterations the unfinished answer throws the object or tips both cups
-       (BENCHMARKS.md, "What throws an object"). Stacking, with no rim, keeps 6. -->
-  <option iterations="30" ls_iterations="30"/>
+  <include file="cup_solver.xml"/>
   <include file="../iiwa14/iiwa14.xml"/>
   <worldbody>
     <!-- Green cup (SPEC §1): 15 cm tall, 5 cm square outside, 1 mm walls and bottom (4.8 cm
