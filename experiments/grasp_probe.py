@@ -15,6 +15,8 @@ steps, with N(0, noise) added to every action, records every step and reads off:
   the peak finger force seen in them;
 * the release delay: env steps from the first step the law starts opening while holding (the
   gate) to the step the fingers let go;
+* the release point: object 0's xy distance from object 1's axis and its height at that step
+  (a cup that falls from there must be within the clearance, 4 mm a side, to drop in);
 * the grasp: object 0's xy offset from the grasp point two steps after it first rose held, for
   the successes and the other episodes apart;
 * throws: episodes in which object 0 moved more than `THROW` in one env step before the end;
@@ -171,6 +173,7 @@ def analyse(tr: dict) -> dict:
     out = {"episodes": len(obs), "success": 0, "failure": 0, "neither": 0}
     tip_held, tip_z, tip_dist = 0, [], []
     rim, rim_force, delays, thrown = 0, [], [], 0
+    release_dist, release_z = [], []
     launched = {"success": 0, "failure": 0, "neither": 0}
     grasp = {"success": [], "other": []}
     for i in range(len(obs)):
@@ -198,6 +201,8 @@ def analyse(tr: dict) -> dict:
             let_go = _first(~held[i, gate:])
             if let_go >= 0:
                 delays.append(let_go)
+                release_dist.append(axis_dist[i, gate + let_go])
+                release_z.append(obj0[i, gate + let_go, 2])
         up = _first(held[i] & (obj0[i, :, 2] > obj0[i, 0, 2] + 0.02))
         if up >= 0:
             t = min(up + 2, end)
@@ -217,6 +222,11 @@ def analyse(tr: dict) -> dict:
         "neither_on_rim_peak_force_median_n": med(rim_force),
         "release_delay_steps": {"median": med(delays), "min": int(min(delays)),
                                 "max": int(max(delays)), "n": len(delays)} if delays else None,
+        "release_axis_distance_m": [round(float(q), 4) for q in
+                                    np.percentile(release_dist, [10, 50, 90])]
+        if release_dist else None,
+        "release_within_4mm": int(np.sum(np.array(release_dist) < 0.004)),
+        "release_height_median_m": med(release_z),
         "thrown": thrown,
         "launched": {"episodes": sum(launched.values()), "by_outcome": launched},
         "grasp_offset_m": {k: {"median": med(v), "above_1cm": int(np.sum(np.array(v) > 0.01)),

@@ -384,6 +384,10 @@ def test_grasp_probe_reads_tipping_rims_release_and_grasp_off_a_trajectory():
     assert res["object0_axis_distance_at_lean_m"][1] == pytest.approx(0.006, abs=1e-4)
     assert res["neither_on_rim"] == 1 and res["neither_on_rim_peak_force_median_n"] == 150.0
     assert res["release_delay_steps"] == {"median": 4.0, "min": 4, "max": 4, "n": 1}
+    # let go at step 24, at 0.2 m and 6 mm off object 1's axis
+    assert res["release_axis_distance_m"][1] == pytest.approx(0.006, abs=1e-4)
+    assert res["release_within_4mm"] == 0
+    assert res["release_height_median_m"] == pytest.approx(0.2)
     assert res["thrown"] == 1
     assert res["launched"] == {"episodes": 2,
                                "by_outcome": {"success": 0, "failure": 1, "neither": 1}}
