@@ -13,8 +13,8 @@ steps, with N(0, noise) added to every action, records every step and reads off:
   object 0's height and its xy distance from object 1's axis at that step;
 * of the episodes that ended neither, those with object 0 still above 0.12 m (on a rim) and
   the peak finger force seen in them;
-* the release delay: env steps from the first step the law starts opening while holding (the
-  gate) to the step the fingers let go;
+* the release delay: env steps from the first step the law starts opening while holding object
+  0 raised 2 cm above its start (the gate) to the step the fingers let go;
 * the release point: object 0's xy distance from object 1's axis and its height at that step
   (a cup that falls from there must be within the clearance, 4 mm a side, to drop in);
 * the grasp: object 0's xy offset from the grasp point two steps after it first rose held, for
@@ -196,7 +196,9 @@ def analyse(tr: dict) -> dict:
         thrown += bool(np.any(jumps > THROW))
         if np.any(tr["speed"][i, :end + 1] > LAUNCH):
             launched[kind] += 1
-        gate = _first(held[i] & (tr["base"][i, :, 4] > 0) & (obj0[i, :, 2] > 0.06))
+        # the gate: the law opens while holding object 0 raised 2 cm above where it started
+        raised = obj0[i, :, 2] > obj0[i, 0, 2] + 0.02
+        gate = _first(held[i] & (tr["base"][i, :, 4] > 0) & raised)
         if gate >= 0:
             let_go = _first(~held[i, gate:])
             if let_go >= 0:
