@@ -28,11 +28,14 @@ steps, with N(0, noise) added to every action, records every step and reads off:
 cup's collision walls T mm thick, grown outward from their inner faces), `--arm-force F` (the
 arm servos' torque limits times F) and `--iterations N` (the constraint solver's) change the
 loaded scene for the run, to show what a different grip or contact model does; the defaults
-leave the scene as committed. Writes `--out` (JSON with card, date,
+leave the scene as committed. `--open-to O` makes the controller's open law steer to opening O instead of
+its 0.2 (a faster release, and for `base0` / `base1` a wider reopening while reaching): a probe
+of how much the opening matters, not a controller of the project. Writes `--out` (JSON with card, date,
 command and git revision) and prints a summary.
 """
 
 import argparse
+import functools
 import json
 import shlex
 import sys
@@ -51,7 +54,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ddpgwb_jax import provenance  # noqa: E402
-from ddpgwb_jax.controllers import make_controller  # noqa: E402
+from ddpgwb_jax.controllers import controller_law, controller_params  # noqa: E402
 from ddpgwb_jax.envs import core, iiwa, make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
 from ddpgwb_jax.episode import run_episode  # noqa: E402
@@ -118,7 +121,7 @@ def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float =
 
 
 def record(task: str, controller: str, episodes: int, noise: float, seed: int,
-           sim_dt: float = 0.0) -> tuple[dict, float | None]:
+           sim_dt: float = 0.0, open_to: float = 0.0) -> tuple[dict, float | None]:
     """(every step of `episodes` episodes, env steps per second after the compiling batch).
 
     The steps hold the observation, leans, flags, actions and object 0's speed; the rate is
@@ -127,7 +130,10 @@ def record(task: str, controller: str, episodes: int, noise: float, seed: int,
     timestep = {"sim_dt": sim_dt} if sim_dt else {}
     env = make_env(task, EnvConfig(episode_length=HORIZON, **timestep))
     dof0 = int(env.ids.object_dof[0])
-    law = make_controller(task, controller)
+    params = controller_params(task, controller)
+    if open_to:  # a probe of the opening the law steers to (not a controller of the project)
+        params = params._replace(open_to=open_to)
+    law = functools.partial(controller_law(params), params=params)
 
     def policy(obs, k):
         base = law(obs)
@@ -256,12 +262,18 @@ def main(argv: list[str] | None = None) -> int:
                    help="scale of the arm servos' torque limits (0: the scene's)")
     p.add_argument("--wall-mm", type=float, default=0.0,
                    help="blue cup collision walls this thick, grown outward (0: the scene's 3)")
+    p.add_argument("--open-to", type=float, default=0.0,
+                   help="the opening the controller's open law steers to (0: its own, 0.2); "
+                        "a probe of how much the release's speed matters")
     p.add_argument("--out", default="")
     args = p.parse_args(argv)
     if args.episodes < 1 or min(args.noise, args.grip_force, args.impratio, args.sim_dt,
-                                args.wall_mm, args.arm_force, args.iterations) < 0:
+                                args.wall_mm, args.arm_force, args.iterations) < 0 \
+            or not 0 <= args.open_to <= 0.4:
         p.error("--episodes must be positive; --noise, --grip-force, --impratio, --sim-dt, "
-                "--wall-mm, --arm-force, --iterations >= 0")
+                "--wall-mm, --arm-force, --iterations >= 0; --open-to in [0, 0.4]")
+    if args.open_to and args.controller == "precise":
+        p.error("--open-to changes the reference law's opening: default, base0 or base1")
     if args.wall_mm and args.task == "stacking":
         p.error("--wall-mm changes the blue cup: a cup task only (block_cup, cup_cup)")
     out = Path(args.out) if args.out else None
@@ -271,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
                                       args.wall_mm / 1000, args.arm_force, args.iterations)
     try:
         tr, rate = record(args.task, args.controller, args.episodes, args.noise, args.seed,
-                          args.sim_dt)
+                          args.sim_dt, args.open_to)
         res = analyse(tr)
         # env steps per second after the first batch of 16 episodes (which compiles), every
         # episode stepped to the horizon: this machine's cost of the scene as loaded
@@ -284,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
            "grip_force_n": args.grip_force or GRIP_FORCE, "cone": args.cone or "scene",
            "impratio": args.impratio or "scene", "sim_dt": args.sim_dt or "env",
            "wall_mm": args.wall_mm or "scene", "arm_force_scale": args.arm_force or 1.0,
-           "iterations": args.iterations or "scene",
+           "iterations": args.iterations or "scene", "open_to": args.open_to or "controller",
            **res}
     print(json.dumps(res, indent=1))
     if out is not None:
