@@ -474,3 +474,13 @@ def test_grasp_probe_scales_the_arm_torque_limits_and_sets_the_solver_iterations
     assert np.allclose(weak.actuator_forcerange[arm], 0.5 * scene.actuator_forcerange[arm])
     grip = scene.actuator("gripper").id
     assert np.allclose(weak.actuator_forcerange[grip], scene.actuator_forcerange[grip])
+
+
+@pytest.mark.parametrize("argv", [["--open-to", "0.5"], ["--open-to", "0.3", "--controller",
+                                                          "precise"]])
+def test_grasp_probe_refuses_an_opening_out_of_range_or_for_the_template_law(argv, capsys):
+    import grasp_probe as gp
+
+    with pytest.raises(SystemExit) as exit_:
+        gp.main(argv)
+    assert exit_.value.code == 2 and "--open-to" in capsys.readouterr().err
