@@ -26,11 +26,12 @@ steps, with N(0, noise) added to every action, records every step and reads off:
 `--grip-force N` (the finger servo's force limit; also its gain, scaled from 20 N),
 `--cone elliptic --impratio R`, `--sim-dt S` (the physics timestep), `--wall-mm T` (the blue
 cup's collision walls T mm thick, grown outward from their inner faces), `--arm-force F` (the
-arm servos' torque limits times F) and `--iterations N` (the constraint solver's) change the
-loaded scene for the run, to show what a different grip or contact model does; the defaults
-leave the scene as committed. `--open-to O` makes the controller's open law steer to opening O instead of
-its 0.2 (a faster release, and for `base0` / `base1` a wider reopening while reaching): a probe
-of how much the opening matters, not a controller of the project. Writes `--out` (JSON with card, date,
+arm servos' torque limits times F), `--iterations N` and `--tolerance T` (the constraint
+solver's) change the loaded scene for the run, to show what a different grip or contact model
+does; the defaults leave the scene as committed. `--open-to O` makes the controller's open law
+steer to opening O instead of its 0.2 (a faster release, and for `base0` / `base1` a wider
+reopening while reaching): a probe of how much the opening matters, not a controller of the
+project. Writes `--out` (JSON with card, date,
 command and git revision) and prints a summary.
 """
 
@@ -92,7 +93,7 @@ def _thick_walls(scene: str, config, wall: float) -> mujoco.MjModel:
 
 
 def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float = 0.0,
-                    arm_force: float = 0.0, iterations: int = 0):
+                    arm_force: float = 0.0, iterations: int = 0, tolerance: float = 0.0):
     """`core.load_model` with the gripper, arm, friction and wall settings of this probe."""
     load = core.load_model
 
@@ -101,6 +102,8 @@ def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float =
         if iterations:  # the constraint solver's iterations (and its line search's)
             m.opt.iterations = iterations
             m.opt.ls_iterations = max(m.opt.ls_iterations, iterations)
+        if tolerance:  # the solver stops early once its improvement or gradient is below this
+            m.opt.tolerance = tolerance
         if arm_force:  # the arm's joint servos' torque limits, scaled
             for name in iiwa.ARM_JOINTS:
                 a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
@@ -262,16 +265,19 @@ def main(argv: list[str] | None = None) -> int:
                    help="scale of the arm servos' torque limits (0: the scene's)")
     p.add_argument("--wall-mm", type=float, default=0.0,
                    help="blue cup collision walls this thick, grown outward (0: the scene's 3)")
+    p.add_argument("--tolerance", type=float, default=0.0,
+                   help="constraint solver tolerance (0: the scene's, MuJoCo's 1e-8)")
     p.add_argument("--open-to", type=float, default=0.0,
                    help="the opening the controller's open law steers to (0: its own, 0.2); "
                         "a probe of how much the release's speed matters")
     p.add_argument("--out", default="")
     args = p.parse_args(argv)
     if args.episodes < 1 or min(args.noise, args.grip_force, args.impratio, args.sim_dt,
-                                args.wall_mm, args.arm_force, args.iterations) < 0 \
+                                args.wall_mm, args.arm_force, args.iterations,
+                                args.tolerance) < 0 \
             or not 0 <= args.open_to <= 0.4:
         p.error("--episodes must be positive; --noise, --grip-force, --impratio, --sim-dt, "
-                "--wall-mm, --arm-force, --iterations >= 0; --open-to in [0, 0.4]")
+                "--wall-mm, --arm-force, --iterations, --tolerance >= 0; --open-to in [0, 0.4]")
     if args.open_to and args.controller == "precise":
         p.error("--open-to changes the reference law's opening: default, base0 or base1")
     if args.wall_mm and args.task == "stacking":
@@ -280,7 +286,8 @@ def main(argv: list[str] | None = None) -> int:
     if out is not None and not out.parent.is_dir():
         p.error(f"output folder {out.parent} does not exist")
     core.load_model = _patched_loader(args.grip_force, args.cone, args.impratio,
-                                      args.wall_mm / 1000, args.arm_force, args.iterations)
+                                      args.wall_mm / 1000, args.arm_force, args.iterations,
+                                      args.tolerance)
     try:
         tr, rate = record(args.task, args.controller, args.episodes, args.noise, args.seed,
                           args.sim_dt, args.open_to)
@@ -296,7 +303,8 @@ def main(argv: list[str] | None = None) -> int:
            "grip_force_n": args.grip_force or GRIP_FORCE, "cone": args.cone or "scene",
            "impratio": args.impratio or "scene", "sim_dt": args.sim_dt or "env",
            "wall_mm": args.wall_mm or "scene", "arm_force_scale": args.arm_force or 1.0,
-           "iterations": args.iterations or "scene", "open_to": args.open_to or "controller",
+           "iterations": args.iterations or "scene", "tolerance": args.tolerance or "scene",
+           "open_to": args.open_to or "controller",
            **res}
     print(json.dumps(res, indent=1))
     if out is not None:

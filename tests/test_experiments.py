@@ -467,8 +467,9 @@ def test_grasp_probe_scales_the_arm_torque_limits_and_sets_the_solver_iterations
     from ddpgwb_jax.envs.core import EnvConfig, load_model
 
     scene = load_model("block_cup.xml", EnvConfig())
-    weak = gp._patched_loader(0.0, "", 0.0, 0.0, 0.5, 45)("block_cup.xml", EnvConfig())
+    weak = gp._patched_loader(0.0, "", 0.0, 0.0, 0.5, 45, 1e-5)("block_cup.xml", EnvConfig())
     assert weak.opt.iterations == 45 and weak.opt.ls_iterations == 45
+    assert weak.opt.tolerance == 1e-5 and scene.opt.tolerance == 1e-8
     assert scene.opt.iterations == 30  # the cup scenes' own override of common.xml's 6
     arm = [scene.actuator(n).id for n in iiwa.ARM_JOINTS]
     assert np.allclose(weak.actuator_forcerange[arm], 0.5 * scene.actuator_forcerange[arm])
