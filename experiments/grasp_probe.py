@@ -65,6 +65,7 @@ from ddpgwb_jax.obs_layout import EE_POS, FORCE, OBJ0_POS, OBJ1_POS  # noqa: E40
 HORIZON = 100
 LEAN = 0.2  # rad: a lean counted as the start of tipping
 ON_RIM = 0.12  # m: object 0's centre above this at the step limit (not in a cup, not down)
+RAISED = 0.02  # m: object 0 held this far above its start counts as raised (grasped, lifted)
 GRIP_FORCE = 20.0  # N: the committed finger servo's squeeze
 THROW = 0.05  # m in one env step (0.06 s): faster than any commanded motion (0.024 m a step)
 LAUNCH = 2.5  # m/s: faster than a free fall of 0.3 m (2.4 m/s), higher than any release
@@ -124,8 +125,9 @@ def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float =
 
 
 def record(task: str, controller: str, episodes: int, noise: float, seed: int,
-           sim_dt: float = 0.0, open_to: float = 0.0) -> tuple[dict, float | None]:
-    """(every step of `episodes` episodes, env steps per second after the compiling batch).
+           sim_dt: float = 0.0, open_to: float = 0.0) -> tuple[dict, float | None, dict]:
+    """(every step of `episodes` episodes, env steps per second after the compiling batch, the
+    loaded scene's constraint solver settings).
 
     The steps hold the observation, leans, flags, actions and object 0's speed; the rate is
     None for a single batch. `sim_dt` > 0 replaces the env's physics timestep.
@@ -165,7 +167,10 @@ def record(task: str, controller: str, episodes: int, noise: float, seed: int,
         else:
             stepped += len(keys[i:i + chunk]) * HORIZON
     rate = stepped / (time.perf_counter() - t0) if stepped else None
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}, rate
+    opt = env.mj_model.opt
+    solver = {"iterations": int(opt.iterations), "ls_iterations": int(opt.ls_iterations),
+              "tolerance": float(opt.tolerance)}
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}, rate, solver
 
 
 def _first(mask: np.ndarray) -> int:
@@ -205,16 +210,16 @@ def analyse(tr: dict) -> dict:
         thrown += bool(np.any(jumps > THROW))
         if np.any(tr["speed"][i, :end + 1] > LAUNCH):
             launched[kind] += 1
-        # the gate: the law opens while holding object 0 raised 2 cm above where it started
-        raised = obj0[i, :, 2] > obj0[i, 0, 2] + 0.02
-        gate = _first(held[i] & (tr["base"][i, :, 4] > 0) & raised)
+        raised = held[i] & (obj0[i, :, 2] > obj0[i, 0, 2] + RAISED)
+        # the gate: the law opens while holding object 0 raised above where it started
+        gate = _first(raised & (tr["base"][i, :, 4] > 0))
         if gate >= 0:
             let_go = _first(~held[i, gate:])
             if let_go >= 0:
                 delays.append(let_go)
                 release_dist.append(axis_dist[i, gate + let_go])
                 release_z.append(obj0[i, gate + let_go, 2])
-        up = _first(held[i] & (obj0[i, :, 2] > obj0[i, 0, 2] + 0.02))
+        up = _first(raised)
         if up >= 0:
             t = min(up + 2, end)
             grasp["success" if kind == "success" else "other"].append(
@@ -289,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
                                       args.wall_mm / 1000, args.arm_force, args.iterations,
                                       args.tolerance)
     try:
-        tr, rate = record(args.task, args.controller, args.episodes, args.noise, args.seed,
+        tr, rate, solver = record(args.task, args.controller, args.episodes, args.noise, args.seed,
                           args.sim_dt, args.open_to)
         res = analyse(tr)
         # env steps per second after the first batch of 16 episodes (which compiles), every
@@ -303,7 +308,8 @@ def main(argv: list[str] | None = None) -> int:
            "grip_force_n": args.grip_force or GRIP_FORCE, "cone": args.cone or "scene",
            "impratio": args.impratio or "scene", "sim_dt": args.sim_dt or "env",
            "wall_mm": args.wall_mm or "scene", "arm_force_scale": args.arm_force or 1.0,
-           "iterations": args.iterations or "scene", "tolerance": args.tolerance or "scene",
+           # the solver as loaded (the scene's own, or this probe's --iterations / --tolerance)
+           "iterations": solver["iterations"], "tolerance": solver["tolerance"],
            "open_to": args.open_to or "controller",
            **res}
     print(json.dumps(res, indent=1))
