@@ -30,7 +30,7 @@ from mujoco import rollout as mj_rollout  # noqa: E402
 
 from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
-from ddpgwb_jax.envs import TASKS, make_env  # noqa: E402
+from ddpgwb_jax.envs import TASKS, core, make_env  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 NUM_ENVS = (1, 256, 1024, 4096, 16384)
@@ -158,7 +158,22 @@ def main() -> None:
     parser.add_argument("--part", choices=("gpu", "cpu"), required=True)
     parser.add_argument("--tasks", default=",".join(TASKS))
     parser.add_argument("--num-envs", default=",".join(map(str, NUM_ENVS)))
+    parser.add_argument("--ls-iterations", type=int, default=0,
+                        help="override the scenes' line-search iterations (0: as committed); "
+                             "a probe of the solver's cost, written to env_throughput_ls<N>.json")
+    parser.add_argument("--skip-c", action="store_true", help="leave out the MuJoCo C column")
     args = parser.parse_args()
+    if args.ls_iterations < 0:
+        parser.error(f"--ls-iterations must be >= 0, got {args.ls_iterations}")
+    if args.ls_iterations:
+        load = core.load_model
+
+        def load_with_ls(scene, config):
+            m = load(scene, config)
+            m.opt.ls_iterations = args.ls_iterations
+            return m
+
+        core.load_model = load_with_ls
     tasks = args.tasks.split(",")
     command = "python benchmarks/env_throughput.py " + " ".join(sys.argv[1:])
     (ROOT / "results").mkdir(exist_ok=True)
@@ -172,11 +187,14 @@ def main() -> None:
             for n in sizes:
                 row[n] = mjx_steps_per_s(task, n, horizon=200 if n == 1 else 50)
                 print(f"  {task} MJX {n}: {row[n]:,.0f} env-steps/s", flush=True)
-            c_all = mujoco_c_steps_per_s(task, os.cpu_count(), 4 * os.cpu_count(), 200)
+            c_all = (None if args.skip_c else
+                     mujoco_c_steps_per_s(task, os.cpu_count(), 4 * os.cpu_count(), 200))
             out["tasks"][task] = {"mjx": row, "mujoco_c_all_cores": c_all}
             print(f"| {task} | " + " | ".join(f"{v:,.0f}" for v in row.values())
-                  + f" | {c_all:,.0f} |", flush=True)
-        path = ROOT / "results" / "benchmarks" / "env_throughput.json"
+                  + (" | - |" if c_all is None else f" | {c_all:,.0f} |"), flush=True)
+        out["ls_iterations"] = args.ls_iterations or "scene"
+        name = f"env_throughput_ls{args.ls_iterations}" if args.ls_iterations else "env_throughput"
+        path = ROOT / "results" / "benchmarks" / f"{name}.json"
     else:
         out = {"card": "CPU", "cpu": platform.processor() or platform.machine(),
                **meta(command), "tasks": {}}

@@ -26,8 +26,8 @@ steps, with N(0, noise) added to every action, records every step and reads off:
 `--grip-force N` (the finger servo's force limit; also its gain, scaled from 20 N),
 `--cone elliptic --impratio R`, `--sim-dt S` (the physics timestep), `--wall-mm T` (the blue
 cup's collision walls T mm thick, grown outward from their inner faces), `--arm-force F` (the
-arm servos' torque limits times F), `--iterations N` and `--tolerance T` (the constraint
-solver's) change the loaded scene for the run, to show what a different grip or contact model
+arm servos' torque limits times F), `--iterations N`, `--ls-iterations L` and `--tolerance T`
+(the constraint solver's; `--iterations` alone raises the line search's to N too) change the loaded scene for the run, to show what a different grip or contact model
 does; the defaults leave the scene as committed. `--open-to O` makes the controller's open law
 steer to opening O instead of its 0.2 (a faster release, and for `base0` / `base1` a wider
 reopening while reaching): a probe of how much the opening matters, not a controller of the
@@ -94,7 +94,8 @@ def _thick_walls(scene: str, config, wall: float) -> mujoco.MjModel:
 
 
 def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float = 0.0,
-                    arm_force: float = 0.0, iterations: int = 0, tolerance: float = 0.0):
+                    arm_force: float = 0.0, iterations: int = 0, tolerance: float = 0.0,
+                    ls_iterations: int = 0):
     """`core.load_model` with the gripper, arm, friction and wall settings of this probe."""
     load = core.load_model
 
@@ -103,6 +104,8 @@ def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float =
         if iterations:  # the constraint solver's iterations (and its line search's)
             m.opt.iterations = iterations
             m.opt.ls_iterations = max(m.opt.ls_iterations, iterations)
+        if ls_iterations:  # the line search's own, set after (and over) the rule above
+            m.opt.ls_iterations = ls_iterations
         if tolerance:  # the solver stops early once its improvement or gradient is below this
             m.opt.tolerance = tolerance
         if arm_force:  # the arm's joint servos' torque limits, scaled
@@ -266,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="physics timestep in s (0: the env's 0.01)")
     p.add_argument("--iterations", type=int, default=0,
                    help="constraint solver iterations (0: the scene's)")
+    p.add_argument("--ls-iterations", type=int, default=0,
+                   help="the solver's line-search iterations (0: the scene's)")
     p.add_argument("--arm-force", type=float, default=0.0,
                    help="scale of the arm servos' torque limits (0: the scene's)")
     p.add_argument("--wall-mm", type=float, default=0.0,
@@ -279,10 +284,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1 or min(args.noise, args.grip_force, args.impratio, args.sim_dt,
                                 args.wall_mm, args.arm_force, args.iterations,
-                                args.tolerance) < 0 \
+                                args.tolerance, args.ls_iterations) < 0 \
             or not 0 <= args.open_to <= 0.4:
         p.error("--episodes must be positive; --noise, --grip-force, --impratio, --sim-dt, "
-                "--wall-mm, --arm-force, --iterations, --tolerance >= 0; --open-to in [0, 0.4]")
+                "--wall-mm, --arm-force, --iterations, --ls-iterations, --tolerance >= 0; "
+                "--open-to in [0, 0.4]")
     if args.open_to and args.controller == "precise":
         p.error("--open-to changes the reference law's opening: default, base0 or base1")
     if args.wall_mm and args.task == "stacking":
@@ -292,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"output folder {out.parent} does not exist")
     core.load_model = _patched_loader(args.grip_force, args.cone, args.impratio,
                                       args.wall_mm / 1000, args.arm_force, args.iterations,
-                                      args.tolerance)
+                                      args.tolerance, args.ls_iterations)
     try:
         tr, rate, solver = record(args.task, args.controller, args.episodes, args.noise, args.seed,
                           args.sim_dt, args.open_to)
@@ -309,7 +315,8 @@ def main(argv: list[str] | None = None) -> int:
            "impratio": args.impratio or "scene", "sim_dt": args.sim_dt or "env",
            "wall_mm": args.wall_mm or "scene", "arm_force_scale": args.arm_force or 1.0,
            # the solver as loaded (the scene's own, or this probe's --iterations / --tolerance)
-           "iterations": solver["iterations"], "tolerance": solver["tolerance"],
+           "iterations": solver["iterations"], "ls_iterations": solver["ls_iterations"],
+           "tolerance": solver["tolerance"],
            "open_to": args.open_to or "controller",
            **res}
     print(json.dumps(res, indent=1))
