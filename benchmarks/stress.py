@@ -2,9 +2,13 @@
 
   python benchmarks/stress.py --envs 4096 --steps 250     # ~1e6 env steps per task and mode
   python benchmarks/stress.py --envs 16 --steps 200       # a small CPU run
+  python benchmarks/stress.py --envs 8 --steps 90 --modes press --tasks stacking
+
 
 For every task and each action source (uniform random in [-1, 1]; the default base controller
-with N(0, 0.1) noise, as DDPGwB explores), `--envs` envs run `--steps` steps, each env reset
+with N(0, 0.1) noise, as DDPGwB explores; and, only when asked for, `press`: the hand steered
+over object 0 with its fingers closing and, once within 1 cm of it in xy, driven straight down
+onto it, the worst case of a policy pressing an object into the table), `--envs` envs run `--steps` steps, each env reset
 when its episode ends. Reported per task and mode: env steps, NaN/Inf in the physics state or
 the observation, steps the env flagged unstable, objects through the table (centre below the
 table top) or farther than 2 m from the robot base, the lowest object centre, and the worst
@@ -31,8 +35,10 @@ from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.names import TASK_NAMES  # noqa: E402
+from ddpgwb_jax.obs_layout import EE_POS, OBJ0_POS  # noqa: E402
 
-MODES = ("random", "base_noise")
+MODES = ("random", "base_noise")  # the default action sources
+ALL_MODES = (*MODES, "press")
 FAR = 2.0  # m from the robot base
 
 
@@ -44,6 +50,10 @@ def make_stress(task: str, num_envs: int, steps: int, mode: str):
     def act(obs, key):
         if mode == "random":
             return jax.random.uniform(key, (5,), minval=-1.0, maxval=1.0)
+        if mode == "press":
+            err = obs[OBJ0_POS][:2] - obs[EE_POS][:2]
+            down = jnp.where(jnp.linalg.norm(err) < 0.01, -1.0, 0.0)
+            return jnp.concatenate([jnp.tanh(5.0 * err), down[None], jnp.array([0.0, -1.0])])
         a = base(obs) + 0.1 * jax.random.normal(key, (5,))
         return jnp.clip(a, -1.0, 1.0)
 
@@ -108,8 +118,8 @@ def main() -> int:
     if bad:
         p.error(f"unknown task {bad[0]!r}; valid tasks: {', '.join(TASK_NAMES)}")
     modes = args.modes.split(",")
-    if any(m not in MODES for m in modes):
-        p.error(f"unknown action source in {args.modes!r}; valid: {', '.join(MODES)}")
+    if any(m not in ALL_MODES for m in modes):
+        p.error(f"unknown action source in {args.modes!r}; valid: {', '.join(ALL_MODES)}")
     if jax.default_backend() == "cpu" and args.envs > 64:
         p.error("on the CPU keep --envs at most 64 (XLA:CPU stalls on larger MJX batches)")
     rows = []
