@@ -111,8 +111,21 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=1, help="runs of --envs x --steps per cell")
     p.add_argument("--tasks", default=",".join(TASK_NAMES))
     p.add_argument("--modes", default=",".join(MODES), help="action sources, comma-separated")
+    p.add_argument("--rigid-table", action="store_true",
+                   help="a probe: stiff contacts with the table (experiments/grasp_probe.py's)")
+    p.add_argument("--iterations", type=int, default=0,
+                   help="a probe: the constraint solver's (and line search's) iterations "
+                        "(0: the scenes')")
     p.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "stress.json"))
     args = p.parse_args()
+    if args.iterations < 0:
+        p.error(f"--iterations must be >= 0, got {args.iterations}")
+    if args.rigid_table or args.iterations:
+        import grasp_probe
+
+        from ddpgwb_jax.envs import core
+        core.load_model = grasp_probe._patched_loader(0.0, "", 0.0, iterations=args.iterations,
+                                                      stiff_table=args.rigid_table)
     tasks = args.tasks.split(",")
     bad = [t for t in tasks if t not in TASK_NAMES]
     if bad:
@@ -147,7 +160,8 @@ def main() -> int:
                   f"{1000 * row['worst_penetration']:.1f} |", flush=True)
             # after every row, so that a run stopped early keeps the rows it finished
             done = len(rows) == len(tasks) * len(modes)
-            doc = {**provenance.stamp(), "complete": done, "rows": rows}
+            doc = {**provenance.stamp(), "complete": done, "rigid_table": args.rigid_table,
+                   "iterations": args.iterations or "scene", "rows": rows}
             Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0

@@ -27,7 +27,9 @@ steps, with N(0, noise) added to every action, records every step and reads off:
 `--cone elliptic --impratio R`, `--sim-dt S` (the physics timestep), `--wall-mm T` (the blue
 cup's collision walls T mm thick, grown outward from their inner faces), `--arm-force F` (the
 arm servos' torque limits times F), `--iterations N`, `--ls-iterations L` and `--tolerance T`
-(the constraint solver's; `--iterations` alone raises the line search's to N too) change the loaded scene for the run, to show what a different grip or contact model
+(the constraint solver's; `--iterations` alone raises the line search's to N too) and
+`--rigid-table` (stiff contacts with the table, `rigid_table`) change the loaded scene for
+the run, to show what a different grip or contact model
 does; the defaults leave the scene as committed. `--open-to O` makes the controller's open law
 steer to opening O instead of its 0.2 (a faster release, and for `base0` / `base1` a wider
 reopening while reaching): a probe of how much the opening matters, not a controller of the
@@ -93,9 +95,29 @@ def _thick_walls(scene: str, config, wall: float) -> mujoco.MjModel:
     return m
 
 
+# A stiffer table for `--rigid-table`: its contacts' softness, made to dominate the mix with the
+# object's (solmix) where MuJoCo combines two geoms' settings, and set on the explicit pairs of
+# the cup scenes. A probe of how far an object pressed by the arm sinks into the table.
+RIGID_SOLREF = (0.01, 1.0)
+RIGID_SOLIMP = (0.99, 0.999, 0.001)
+
+
+def rigid_table(m: mujoco.MjModel) -> mujoco.MjModel:
+    """Makes every contact with the table geom stiff (in place); returns `m`."""
+    t = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
+    m.geom_solref[t] = RIGID_SOLREF
+    m.geom_solimp[t, :3] = RIGID_SOLIMP
+    m.geom_solmix[t] = 1000.0
+    for i in range(m.npair):
+        if t in (m.pair_geom1[i], m.pair_geom2[i]):
+            m.pair_solref[i] = RIGID_SOLREF
+            m.pair_solimp[i, :3] = RIGID_SOLIMP
+    return m
+
+
 def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float = 0.0,
                     arm_force: float = 0.0, iterations: int = 0, tolerance: float = 0.0,
-                    ls_iterations: int = 0):
+                    ls_iterations: int = 0, stiff_table: bool = False):
     """`core.load_model` with the gripper, arm, friction and wall settings of this probe."""
     load = core.load_model
 
@@ -106,6 +128,8 @@ def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float =
             m.opt.ls_iterations = max(m.opt.ls_iterations, iterations)
         if ls_iterations:  # the line search's own, set after (and over) the rule above
             m.opt.ls_iterations = ls_iterations
+        if stiff_table:
+            rigid_table(m)
         if tolerance:  # the solver stops early once its improvement or gradient is below this
             m.opt.tolerance = tolerance
         if arm_force:  # the arm's joint servos' torque limits, scaled
@@ -271,6 +295,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="constraint solver iterations (0: the scene's)")
     p.add_argument("--ls-iterations", type=int, default=0,
                    help="the solver's line-search iterations (0: the scene's)")
+    p.add_argument("--rigid-table", action="store_true",
+                   help="stiff contacts with the table (RIGID_SOLREF, RIGID_SOLIMP)")
     p.add_argument("--arm-force", type=float, default=0.0,
                    help="scale of the arm servos' torque limits (0: the scene's)")
     p.add_argument("--wall-mm", type=float, default=0.0,
@@ -298,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"output folder {out.parent} does not exist")
     core.load_model = _patched_loader(args.grip_force, args.cone, args.impratio,
                                       args.wall_mm / 1000, args.arm_force, args.iterations,
-                                      args.tolerance, args.ls_iterations)
+                                      args.tolerance, args.ls_iterations, args.rigid_table)
     try:
         tr, rate, solver = record(args.task, args.controller, args.episodes, args.noise, args.seed,
                           args.sim_dt, args.open_to)
@@ -316,7 +342,7 @@ def main(argv: list[str] | None = None) -> int:
            "wall_mm": args.wall_mm or "scene", "arm_force_scale": args.arm_force or 1.0,
            # the solver as loaded (the scene's own, or this probe's --iterations / --tolerance)
            "iterations": solver["iterations"], "ls_iterations": solver["ls_iterations"],
-           "tolerance": solver["tolerance"],
+           "tolerance": solver["tolerance"], "rigid_table": args.rigid_table,
            "open_to": args.open_to or "controller",
            **res}
     print(json.dumps(res, indent=1))

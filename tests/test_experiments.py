@@ -475,6 +475,31 @@ def test_grasp_probe_scales_the_arm_torque_limits_and_sets_the_solver_iterations
     assert np.allclose(weak.actuator_forcerange[arm], 0.5 * scene.actuator_forcerange[arm])
     grip = scene.actuator("gripper").id
     assert np.allclose(weak.actuator_forcerange[grip], scene.actuator_forcerange[grip])
+    # the line search's own count, over the rule that --iterations raises it too
+    short = gp._patched_loader(0.0, "", 0.0, iterations=45, ls_iterations=6)("block_cup.xml",
+                                                                             EnvConfig())
+    assert (short.opt.iterations, short.opt.ls_iterations) == (45, 6)
+    assert scene.opt.ls_iterations == 30
+
+
+def test_grasp_probe_rigid_table_stiffens_every_contact_with_the_table_and_no_other():
+    import grasp_probe as gp
+    import numpy as np
+
+    from ddpgwb_jax.envs.core import EnvConfig, load_model
+
+    for name in ("stacking.xml", "cup_cup.xml"):
+        scene = load_model(name, EnvConfig())
+        stiff = gp._patched_loader(0.0, "", 0.0, stiff_table=True)(name, EnvConfig())
+        table = scene.geom("table").id
+        assert np.allclose(stiff.geom_solimp[table, :3], gp.RIGID_SOLIMP)
+        assert stiff.geom_solmix[table] > 100 * scene.geom_solmix.max()
+        others = np.arange(scene.ngeom) != table
+        assert np.array_equal(stiff.geom_solimp[others], scene.geom_solimp[others])
+        on_table = (scene.pair_geom1 == table) | (scene.pair_geom2 == table)
+        assert (name == "stacking.xml") == (not on_table.any())  # the cup scenes list pairs
+        assert np.allclose(stiff.pair_solimp[on_table, :3], gp.RIGID_SOLIMP)
+        assert np.array_equal(stiff.pair_solimp[~on_table], scene.pair_solimp[~on_table])
 
 
 @pytest.mark.parametrize("argv", [["--open-to", "0.5"], ["--open-to", "0.3", "--controller",
