@@ -170,8 +170,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--policy", default="", metavar="RUN_DIR",
                    help="profile this finished run's actors (every seed) instead of controllers")
+    p.add_argument("--ls-iterations", type=int, default=0,
+                   help="a probe: the constraint solver's line-search iterations (0: the "
+                        "scenes'); needs an --out other than the profile's own file")
     p.add_argument("--out", default=str(ROOT / "results" / "base_controllers.json"))
     args = p.parse_args(argv)
+    if args.ls_iterations < 0:
+        p.error(f"--ls-iterations must be >= 0, got {args.ls_iterations}")
+    if args.ls_iterations and Path(args.out).resolve().parent == ROOT / "results":
+        # plot.py reads every results/base_controllers*.json as a profile of the scenes
+        p.error("--ls-iterations profiles another scene: write it outside results/ itself, "
+                "e.g. --out results/probes/<folder>/<name>.json")
+    if args.ls_iterations:
+        from ddpgwb_jax.envs import core
+        load = core.load_model
+
+        def load_with_ls(scene, config):
+            m = load(scene, config)
+            m.opt.ls_iterations = args.ls_iterations
+            return m
+
+        core.load_model = load_with_ls
     tasks = args.tasks.split(",")
     controllers = args.controllers.split(",")
     if args.policy:
@@ -217,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
                           + " | ".join(f"{100 * res['failures'][r]:.1f}%" for r in REASONS)
                           + " |", flush=True)
     doc = {**_provenance(sys.argv[1:] if argv is None else argv), "episodes": args.episodes,
-           "rows": rows}
+           "ls_iterations": args.ls_iterations or "scene", "rows": rows}
     out_path.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out_path}")
     return 0

@@ -340,6 +340,14 @@ def test_profile_refuses_an_unknown_controller_before_any_work(tmp_path):
     assert exit_info.value.code == 2 and not out.exists()
 
 
+def test_profile_of_another_line_search_is_kept_out_of_the_profiles_plot_reads(capsys):
+    import base_controllers as bc
+
+    with pytest.raises(SystemExit) as exit_info:
+        bc.main(["--ls-iterations", "6"])  # its default --out is results/base_controllers.json
+    assert exit_info.value.code == 2 and "--out" in capsys.readouterr().err
+
+
 def test_grasp_probe_reads_tipping_rims_release_and_grasp_off_a_trajectory():
     import grasp_probe as gp
     import numpy as np
