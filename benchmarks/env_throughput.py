@@ -165,15 +165,11 @@ def main() -> None:
     args = parser.parse_args()
     if args.ls_iterations < 0:
         parser.error(f"--ls-iterations must be >= 0, got {args.ls_iterations}")
-    if args.ls_iterations:
-        load = core.load_model
-
-        def load_with_ls(scene, config):
-            m = load(scene, config)
-            m.opt.ls_iterations = args.ls_iterations
-            return m
-
-        core.load_model = load_with_ls
+    if args.ls_iterations:  # the grasp probe's loader, with the line search's count only
+        sys.path.insert(0, str(ROOT / "experiments"))
+        import grasp_probe
+        core.load_model = grasp_probe._patched_loader(0.0, "", 0.0,
+                                                      ls_iterations=args.ls_iterations)
     tasks = args.tasks.split(",")
     command = "python benchmarks/env_throughput.py " + " ".join(sys.argv[1:])
     (ROOT / "results").mkdir(exist_ok=True)

@@ -181,16 +181,12 @@ def main(argv: list[str] | None = None) -> int:
         # plot.py reads every results/base_controllers*.json as a profile of the scenes
         p.error("--ls-iterations profiles another scene: write it outside results/ itself, "
                 "e.g. --out results/probes/<folder>/<name>.json")
-    if args.ls_iterations:
+    if args.ls_iterations:  # the grasp probe's loader, with the line search's count only
+        import grasp_probe
+
         from ddpgwb_jax.envs import core
-        load = core.load_model
-
-        def load_with_ls(scene, config):
-            m = load(scene, config)
-            m.opt.ls_iterations = args.ls_iterations
-            return m
-
-        core.load_model = load_with_ls
+        core.load_model = grasp_probe._patched_loader(0.0, "", 0.0,
+                                                      ls_iterations=args.ls_iterations)
     tasks = args.tasks.split(",")
     controllers = args.controllers.split(",")
     if args.policy:
