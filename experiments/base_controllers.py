@@ -173,20 +173,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ls-iterations", type=int, default=0,
                    help="a probe: the constraint solver's line-search iterations (0: the "
                         "scenes'); needs an --out other than the profile's own file")
+    p.add_argument("--iterations", type=int, default=0,
+                   help="a probe: the solver's iterations (and its line search's, unless "
+                        "--ls-iterations; 0: the scenes'); likewise")
+    p.add_argument("--rigid-table", action="store_true",
+                   help="a probe: stiff contacts with the table (grasp_probe.rigid_table)")
     p.add_argument("--out", default=str(ROOT / "results" / "base_controllers.json"))
     args = p.parse_args(argv)
-    if args.ls_iterations < 0:
-        p.error(f"--ls-iterations must be >= 0, got {args.ls_iterations}")
-    if args.ls_iterations and Path(args.out).resolve().parent == ROOT / "results":
+    if min(args.ls_iterations, args.iterations) < 0:
+        p.error("--ls-iterations and --iterations must be >= 0")
+    probe = bool(args.ls_iterations or args.iterations or args.rigid_table)
+    if probe and Path(args.out).resolve().parent == ROOT / "results":
         # plot.py reads every results/base_controllers*.json as a profile of the scenes
-        p.error("--ls-iterations profiles another scene: write it outside results/ itself, "
-                "e.g. --out results/probes/<folder>/<name>.json")
-    if args.ls_iterations:  # the grasp probe's loader, with the line search's count only
+        p.error("--ls-iterations, --iterations and --rigid-table profile another scene: write "
+                "it outside results/ itself, e.g. --out results/probes/<folder>/<name>.json")
+    if probe:  # the grasp probe's loader, with the solver and table settings only
         import grasp_probe
 
         from ddpgwb_jax.envs import core
-        core.load_model = grasp_probe._patched_loader(0.0, "", 0.0,
-                                                      ls_iterations=args.ls_iterations)
+        core.load_model = grasp_probe._patched_loader(
+            0.0, "", 0.0, iterations=args.iterations, ls_iterations=args.ls_iterations,
+            stiff_table=args.rigid_table)
     tasks = args.tasks.split(",")
     controllers = args.controllers.split(",")
     if args.policy:
@@ -232,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
                           + " | ".join(f"{100 * res['failures'][r]:.1f}%" for r in REASONS)
                           + " |", flush=True)
     doc = {**_provenance(sys.argv[1:] if argv is None else argv), "episodes": args.episodes,
-           "ls_iterations": args.ls_iterations or "scene", "rows": rows}
+           "ls_iterations": args.ls_iterations or "scene", "iterations": args.iterations or "scene",
+           "rigid_table": args.rigid_table, "rows": rows}
     out_path.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out_path}")
     return 0

@@ -153,8 +153,10 @@ def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float =
 
 def record(task: str, controller: str, episodes: int, noise: float, seed: int,
            sim_dt: float = 0.0, open_to: float = 0.0) -> tuple[dict, float | None, dict]:
-    """(every step of `episodes` episodes, env steps per second after the compiling batch, the
-    loaded scene's constraint solver settings).
+    """Runs `episodes` episodes; returns (their steps, env steps/s, the solver as loaded).
+
+    The rate counts the batches after the first, compiling one; the solver settings are the
+    loaded scene's constraint solver's.
 
     The steps hold the observation, leans, flags, actions and object 0's speed; the rate is
     None for a single batch. `sim_dt` > 0 replaces the env's physics timestep.

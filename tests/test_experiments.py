@@ -211,7 +211,8 @@ def test_controller_table_takes_each_row_from_the_latest_profile(tmp_path, monke
     rows = [ln for ln in lines if ln.startswith("| stacking") or ln.startswith("| cup-cup")]
     assert rows == [
         "| stacking | default | 100 | 0 | 90.0% | 0.0% | 70.0 | 0.0% | 10.0% | base_controllers |",
-        "| cup-cup | default | 100 | 0 | 50.0% | 0.0% | 70.0 | 0.0% | 50.0% | base_controllers_cups |",
+        "| cup-cup | default | 100 | 0 | 50.0% | 0.0% | 70.0 | 0.0% | 50.0% "
+        "| base_controllers_cups |",
     ]
     assert "`base_controllers.json`: 10 episodes per row; cpu, 2026-12-21, commit abcdef0: " \
            "`make base_controllers.json` (stale cups)." in lines
