@@ -11,9 +11,9 @@ over object 0 with its fingers closing and, once within 1 cm of it in xy, driven
 onto it, the worst case of a policy pressing an object into the table), `--envs` envs run
 `--steps` steps, each env reset when its episode ends. Reported per task and mode: env steps,
 NaN/Inf in the physics state or the observation, steps the env flagged unstable, objects through
-the table (centre below the table top) or farther than 2 m from the robot base, the lowest object centre, and the worst
-penetration of any contact. Writes results/benchmarks/stress.json (card, date, command, git
-revision).
+the table (centre below the table top) or farther than 2 m from the robot base, the lowest
+object centre, and the worst penetration of any contact. Writes results/benchmarks/stress.json
+(card, date, command, git revision).
 """
 
 import argparse
