@@ -7,10 +7,11 @@ transitions x 2 views of 128 x 128, with one set of kernels per seed. `grouped`:
 convolution vmapped over seeds, which XLA turns into a grouped convolution; `looped`: the actor's
 `conv3x3`, whose vmap over kernels runs the seeds' convolutions one after another; `patches`:
 im2col and a matmul (more memory, a batched matmul under vmap); `shifted`: nine shifted slices
-times the kernel's taps, summed over channels (elementwise, which XLA can fuse); `taps`: the same
-without the sum over channels (every tap of every channel a slice times a kernel row); `nchw`: the plain
-convolution on channels-first activations (vmapped over kernels: grouped). Milliseconds per
-forward pass and per gradient (with respect to the kernels), best of 5 after a compile.
+times the kernel's taps, summed over channels (elementwise, which XLA can fuse); `taps`: the
+actor's `conv3x3_taps` (`agent.conv_impl=taps`: every tap of every channel a slice times a
+kernel row, no reduction); `nchw`: the plain convolution on channels-first activations
+(vmapped over kernels: grouped). Milliseconds per forward pass and per gradient (with respect
+to the kernels), best of 5 after a compile.
 """
 
 import argparse
@@ -29,7 +30,7 @@ import jax.numpy as jnp  # noqa: E402
 from jax import lax  # noqa: E402
 
 from ddpgwb_jax import provenance  # noqa: E402
-from ddpgwb_jax.agent.networks import _conv, conv3x3, spatial_softmax  # noqa: E402
+from ddpgwb_jax.agent.networks import _conv, conv3x3, conv3x3_taps, spatial_softmax  # noqa: E402
 
 
 def _patches(x, k, first):
@@ -46,14 +47,6 @@ def _shifted(x, k, first):
                for dy in range(3) for dx in range(3))
 
 
-def _taps(x, k, first):
-    """The convolution as 9 x C_in shifted slices times a row of the kernel, added up (no
-    reduction at all: one elementwise sum that XLA can fuse into a single loop)."""
-    h, w = x.shape[1] - 2, x.shape[2] - 2
-    return sum(x[:, dy:dy + h, dx:dx + w, c:c + 1] * k[dy, dx, c]
-               for dy in range(3) for dx in range(3) for c in range(x.shape[-1]))
-
-
 def _nchw(x, k, first):
     """The convolution with channels-first activations (XLA may drop the paired transposes)."""
     y = lax.conv_general_dilated(x.transpose(0, 3, 1, 2), k, (1, 1), "VALID",
@@ -65,7 +58,7 @@ IMPLS = {"grouped": lambda x, k, first: _conv(x, k),
          "looped": lambda x, k, first: conv3x3(x, k, not first),
          "patches": _patches,
          "shifted": _shifted,
-         "taps": _taps,
+         "taps": lambda x, k, first: conv3x3_taps(x, k),
          "nchw": _nchw}
 
 

@@ -1,6 +1,6 @@
 """Where an image update's time goes: its parts timed alone, with XLA's FLOP and byte counts.
 
-  python benchmarks/image_update_parts.py --seeds 5 --dtypes float32,bfloat16
+  python benchmarks/image_update_parts.py --seeds 5 --dtypes float32,bfloat16 --conv-impls xla,taps
   python benchmarks/image_update_parts.py --seeds 1 --size 16 --reps 2 --out /tmp/parts.json  # CPU
 
 The image agent of a stacking run (CNN + spatial-softmax actor over two views, state critic),
@@ -46,6 +46,7 @@ from ddpgwb_jax.config import resolve  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
+from ddpgwb_jax.names import CONV_IMPLS  # noqa: E402
 from ddpgwb_jax.training import agent_for, seed_keys  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,24 +90,27 @@ class _Convs(nn.Module):
 
     channels: int = 8
     dtype: str = "float32"
+    impl: str = "xla"
 
     @nn.compact
     def __call__(self, frames: jax.Array) -> jax.Array:
         dtype = jnp.dtype(self.dtype)
         x = frames.reshape(-1, *frames.shape[-3:]).astype(dtype) / jnp.asarray(255, dtype)
         for i in range(3):
-            x = nn.relu(Conv(self.channels, self.dtype, input_grad=i > 0, name=f"Conv_{i}")(x))
+            x = nn.relu(Conv(self.channels, self.dtype, input_grad=i > 0, impl=self.impl,
+                             name=f"Conv_{i}")(x))
         return spatial_softmax(x.astype(jnp.float32))
 
 
-def parts(num_seeds: int, dtype: str, size: int, reps: int) -> list[dict]:
-    """The rows of one dtype: every part's time per seed-repetition and its cost."""
-    cfg = resolve(["obs=image", f"image_size={size}", f"agent.image_dtype={dtype}"])
+def parts(num_seeds: int, dtype: str, size: int, reps: int, impl: str = "xla") -> list[dict]:
+    """The rows of one dtype and convolution: every part's time per seed-repetition, its cost."""
+    cfg = resolve(["obs=image", f"image_size={size}", f"agent.image_dtype={dtype}",
+                   f"agent.conv_impl={impl}"])
     env = make_env("stacking")
     base = make_controller("stacking")
     shape = (2, size, size, 3)
     agent = agent_for(cfg, env, [base], image_shape=shape)
-    convs = _Convs(channels=ImageActor.channels, dtype=dtype)
+    convs = _Convs(channels=ImageActor.channels, dtype=dtype, impl=impl)
     n = cfg.agent.batch_size
 
     def setup(key):
@@ -171,7 +175,8 @@ def parts(num_seeds: int, dtype: str, size: int, reps: int) -> list[dict]:
         flops, nbytes = cost(jax.jit(step).lower(one_seed).compile())
         per = num_seeds * reps
         flops, nbytes = flops * per, nbytes * per  # of the timed program
-        rows.append({"part": name, "dtype": dtype, "seeds": num_seeds, "image_size": size,
+        rows.append({"part": name, "dtype": dtype, "conv_impl": impl, "seeds": num_seeds,
+                     "image_size": size,
                      "reps": reps, "ms_per_seed_rep": round(1e3 * seconds / per, 4),
                      "compile_s": round(compile_s, 1),
                      "gflop_per_seed_rep": round(flops / per / 1e9, 4),
@@ -179,7 +184,8 @@ def parts(num_seeds: int, dtype: str, size: int, reps: int) -> list[dict]:
                      "tflop_per_s": round(flops / seconds / 1e12, 3),
                      "tb_per_s": round(nbytes / seconds / 1e12, 4)})
         r = rows[-1]
-        print(f"| {name} | {dtype} | {r['ms_per_seed_rep']:.3f} | {r['gflop_per_seed_rep']:.2f} "
+        print(f"| {name} | {dtype} | {impl} | {r['ms_per_seed_rep']:.3f} "
+              f"| {r['gflop_per_seed_rep']:.2f} "
               f"| {r['mb_per_seed_rep']:.1f} | {r['tflop_per_s']:.2f} | {r['tb_per_s']:.3f} |",
               flush=True)
     return rows
@@ -189,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--dtypes", default="float32,bfloat16")
+    p.add_argument("--conv-impls", default="xla,taps", help="agent.conv_impl values to time")
     p.add_argument("--size", type=int, default=128, help="image height and width")
     p.add_argument("--reps", type=int, default=20, help="repetitions of each part per timing")
     p.add_argument("--out",
@@ -198,11 +205,15 @@ def main(argv: list[str] | None = None) -> int:
     bad = [d for d in dtypes if d not in ("float32", "bfloat16")]
     if bad:
         p.error(f"unknown dtype {bad[0]!r}; valid dtypes: float32, bfloat16")
+    impls = args.conv_impls.split(",")
+    bad = [i for i in impls if i not in CONV_IMPLS]
+    if bad:
+        p.error(f"unknown conv impl {bad[0]!r}; valid: {', '.join(CONV_IMPLS)}")
     name = card()
     print(f"{name}: {args.seeds} seeds, batch 256, 2 views of {args.size}x{args.size}")
-    print("| part | dtype | ms per seed | GFLOP per seed | MB per seed | TFLOP/s | TB/s |")
-    print("|---|---|---|---|---|---|---|")
-    rows = [r for d in dtypes for r in parts(args.seeds, d, args.size, args.reps)]
+    print("| part | dtype | conv | ms per seed | GFLOP per seed | MB per seed | TFLOP/s | TB/s |")
+    print("|---|---|---|---|---|---|---|---|")
+    rows = [r for i in impls for d in dtypes for r in parts(args.seeds, d, args.size, args.reps, i)]
     peaks = peaks_of(name)
     if peaks:
         print(f"peaks of {name}: {peaks['float32'] / 1e12:.0f} TFLOP/s float32, "

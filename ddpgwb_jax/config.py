@@ -15,7 +15,7 @@ import math
 from ddpgwb_jax import tasks
 from ddpgwb_jax.agent import registry
 from ddpgwb_jax.cli import apply_overrides, check_keys, field_names
-from ddpgwb_jax.names import CONTROLLER_VARIANTS
+from ddpgwb_jax.names import CONTROLLER_VARIANTS, CONV_IMPLS
 from ddpgwb_jax.session import (  # noqa: F401  (re-exported: a run's settings in one place)
     DEFAULT_SESSION,
     SESSION_KEYS,
@@ -62,6 +62,9 @@ class AgentConfig:
     obs_norm: bool = True  # scale the state inputs by the env's fixed centre and spread
     rel_features: bool = True  # also feed the env's hand-to-object, object-to-target offsets
     image_dtype: str = "float32"  # obs=image: compute dtype of the CNN (float32 or bfloat16)
+    # obs=image: how the CNN's convolutions are computed: xla (XLA's convolution) or taps
+    # (shifted slices times kernel rows, fused by XLA); the same function either way
+    conv_impl: str = "xla"
     # compute dtype of the state actor's and the critic's hidden layers (float32 or bfloat16;
     # parameters, output layers and losses stay float32)
     net_dtype: str = "float32"
@@ -176,6 +179,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         if getattr(cfg.agent, name) not in COMPUTE_DTYPES:
             raise ValueError(f"unknown agent.{name} {getattr(cfg.agent, name)!r}; valid: "
                              f"{', '.join(COMPUTE_DTYPES)}")
+    if cfg.agent.conv_impl not in CONV_IMPLS:
+        raise ValueError(f"unknown agent.conv_impl {cfg.agent.conv_impl!r}; valid: "
+                         f"{', '.join(CONV_IMPLS)}")
     if cfg.image_size < 8:
         raise ValueError(f"image_size must be at least 8, got {cfg.image_size}")
     if cfg.update_ratio <= 0 or cfg.seed < 0:

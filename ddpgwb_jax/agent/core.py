@@ -131,7 +131,8 @@ def make_nets(cfg: AgentConfig, spec: AgentSpec, *, zero_output: bool = False,
         actor = Actor(act_dim=act_dim, hidden=hidden, zero_output=zero_output,
                       dtype=cfg.net_dtype)
     else:
-        actor = ImageActor(act_dim=act_dim, hidden=hidden, dtype=cfg.image_dtype)
+        actor = ImageActor(act_dim=act_dim, hidden=hidden, dtype=cfg.image_dtype,
+                           conv_impl=cfg.conv_impl)
     critic = Critic(hidden=hidden, dtype=cfg.net_dtype)
 
     def pi(actor_params, net_obs: jax.Array, frames: jax.Array | None) -> jax.Array:

@@ -83,12 +83,31 @@ def _conv3x3_bwd(input_grad, res, g):
 conv3x3.defvjp(_conv3x3_fwd, _conv3x3_bwd)
 
 
+def conv3x3_taps(x: jax.Array, kernel: jax.Array) -> jax.Array:
+    """`conv3x3`'s convolution as shifted slices times kernel rows, added up.
+
+    One slice per tap and input channel (kernel-size x C_in of them), each times a row of the
+    kernel: only slices, products and sums, which XLA fuses into one loop over the output (no
+    convolution library call, and a vmap over kernels stays elementwise).
+
+    x [N, H, W, C], kernel [kh, kw, C, F] -> [N, H - kh + 1, W - kw + 1, F].
+    """
+    kh, kw, c_in, _ = kernel.shape
+    h, w = x.shape[-3] - kh + 1, x.shape[-2] - kw + 1
+    return sum(x[..., dy:dy + h, dx:dx + w, c:c + 1] * kernel[dy, dx, c]
+               for dy in range(kh) for dx in range(kw) for c in range(c_in))
+
+
 class Conv(nn.Module):
-    """`nn.Conv(features, (3, 3), padding="VALID")`'s parameters, computed by `conv3x3`."""
+    """`nn.Conv(features, (3, 3), padding="VALID")`'s parameters, computed by `conv3x3`.
+
+    `impl="taps"`: by `conv3x3_taps` instead (the same function).
+    """
 
     features: int
     dtype: str = "float32"
     input_grad: bool = True
+    impl: str = "xla"
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
@@ -97,7 +116,10 @@ class Conv(nn.Module):
                             (3, 3, x.shape[-1], self.features), jnp.float32)
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
         dtype = jnp.dtype(self.dtype)
-        y = conv3x3(x.astype(dtype), kernel.astype(dtype), self.input_grad)
+        if self.impl == "taps":
+            y = conv3x3_taps(x.astype(dtype), kernel.astype(dtype))
+        else:
+            y = conv3x3(x.astype(dtype), kernel.astype(dtype), self.input_grad)
         return y + bias.astype(dtype)
 
 
@@ -177,6 +199,7 @@ class ImageActor(nn.Module):
     # leading entries of the state observation: hand pose, opening, force
     proprio_dim: int = PROPRIO.stop
     dtype: str = "float32"  # compute dtype of the convolutions: float32 or bfloat16
+    conv_impl: str = "xla"  # how the convolutions are computed (CONV_IMPLS; same results)
 
     @nn.compact
     def __call__(self, frames: jax.Array, obs: jax.Array) -> jax.Array:
@@ -185,7 +208,8 @@ class ImageActor(nn.Module):
         dtype = jnp.dtype(self.dtype)
         x = frames.reshape(-1, h, w, 3).astype(dtype) / jnp.asarray(255, dtype)
         for i in range(3):  # named like nn.Conv's layers, whose parameters these are
-            x = nn.relu(Conv(self.channels, self.dtype, input_grad=i > 0, name=f"Conv_{i}")(x))
+            x = nn.relu(Conv(self.channels, self.dtype, input_grad=i > 0, impl=self.conv_impl,
+                             name=f"Conv_{i}")(x))
         keypoints = spatial_softmax(x.astype(jnp.float32)).reshape(*lead, v * 2 * self.channels)
         x = jnp.concatenate([keypoints, obs[..., : self.proprio_dim]], axis=-1)
         for size in self.hidden:
