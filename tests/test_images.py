@@ -200,6 +200,38 @@ def test_the_actor_convolution_is_flax_conv_with_a_vmap_over_kernels_that_loops(
                                atol=1e-4 * float(jnp.abs(g).max()))
 
 
+def test_the_taps_convolution_is_the_xla_one_in_values_and_gradients():
+    """agent.conv_impl=taps computes the same function, and its gradients, as conv3x3."""
+    from ddpgwb_jax.agent.networks import ImageActor, _conv, conv3x3_taps
+
+    kernels = jax.random.normal(jax.random.key(2), (3, 3, 3, 4, 8))  # one per seed
+    xs = jax.random.normal(jax.random.key(3), (3, 2, 9, 11, 4))
+
+    def loss(conv):
+        return lambda k, x: (jnp.sin(conv(x, k)) ** 2).sum()
+
+    np.testing.assert_allclose(jax.vmap(conv3x3_taps)(xs, kernels), jax.vmap(_conv)(xs, kernels),
+                               atol=1e-5 * float(jnp.abs(jax.vmap(_conv)(xs, kernels)).max()))
+    ours = jax.vmap(jax.grad(loss(conv3x3_taps), (0, 1)))(kernels, xs)
+    ref = jax.vmap(jax.grad(loss(_conv), (0, 1)))(kernels, xs)
+    for a, b in zip(ours, ref, strict=True):
+        assert float(jnp.abs(b).max()) > 0
+        np.testing.assert_allclose(a, b, atol=1e-4 * float(jnp.abs(b).max()))
+    # no convolution in its program, forward or backward
+    text = str(jax.make_jaxpr(jax.vmap(jax.grad(loss(conv3x3_taps), (0, 1))))(kernels, xs))
+    assert "conv_general_dilated" not in text
+
+    # the whole actor: same parameters, same actions (the taps only reorder the sums)
+    frames = jax.random.randint(jax.random.key(4), (2, 2, 16, 16, 3), 0, 256).astype(jnp.uint8)
+    obs = jax.random.normal(jax.random.key(5), (2, 20))
+    xla, taps = ImageActor(hidden=(32, 32)), ImageActor(hidden=(32, 32), conv_impl="taps")
+    params = xla.init(jax.random.key(6), frames, obs)
+    assert jax.tree.structure(taps.init(jax.random.key(6), frames, obs)) == \
+        jax.tree.structure(params)
+    np.testing.assert_allclose(taps.apply(params, frames, obs), xla.apply(params, frames, obs),
+                               atol=1e-5)
+
+
 def test_a_seed_vmapped_image_training_period_has_no_grouped_convolution():
     from ddpgwb_jax.agent.networks import _conv
     from ddpgwb_jax.training import seed_keys
