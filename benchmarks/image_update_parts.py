@@ -18,7 +18,9 @@ two runs):
 
 For every part XLA's cost analysis of one repetition's program for one seed gives its FLOPs
 and bytes accessed; divided by the measured time they give achieved FLOP/s and bytes/s, printed
-beside the card's peaks (`PEAKS`; none on the CPU). Writes a JSON file (card, date, command, git
+beside the card's peaks (`PEAKS`; none on the CPU). `--conv-impls` times each
+`agent.conv_impl` (for `taps` XLA counts the operations of its elementwise program, slices and
+adds included, so compare times, not FLOPs). Writes a JSON file (card, date, command, git
 revision).
 """
 

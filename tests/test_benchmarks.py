@@ -88,6 +88,7 @@ def test_the_image_update_split_counts_every_seed_and_repetition(tmp_path):
     spec.loader.exec_module(module)
     out = tmp_path / "parts.json"
     assert module.main(["--seeds", "2", "--size", "16", "--reps", "2", "--dtypes", "float32",
+                        "--conv-impls", "xla",
                         "--out", str(out)]) == 0
     rows = {r["part"]: r for r in json.loads(out.read_text())["rows"]}
     assert set(rows) == {"update", "actor_forward", "actor_forward_backward", "cnn_forward",
