@@ -9,7 +9,8 @@ convolution vmapped over seeds, which XLA turns into a grouped convolution; `loo
 im2col and a matmul (more memory, a batched matmul under vmap); `shifted`: nine shifted slices
 times the kernel's taps, summed over channels (elementwise, which XLA can fuse); `taps`: the
 actor's `conv3x3_taps` (`agent.conv_impl=taps`: every tap of every channel a slice times a
-kernel row, no reduction); `nchw`: the plain convolution on channels-first activations
+kernel row, no reduction); `taps_dk_conv`: the taps forward and input gradient with the kernel
+gradient of `looped`; `nchw`: the plain convolution on channels-first activations
 (vmapped over kernels: grouped). Milliseconds per forward pass and per gradient (with respect
 to the kernels), best of 5 after a compile.
 """
@@ -30,7 +31,13 @@ import jax.numpy as jnp  # noqa: E402
 from jax import lax  # noqa: E402
 
 from ddpgwb_jax import provenance  # noqa: E402
-from ddpgwb_jax.agent.networks import _conv, conv3x3, conv3x3_taps, spatial_softmax  # noqa: E402
+from ddpgwb_jax.agent.networks import (  # noqa: E402
+    _conv,
+    _conv_bwd,
+    conv3x3,
+    conv3x3_taps,
+    spatial_softmax,
+)
 
 
 def _patches(x, k, first):
@@ -47,6 +54,30 @@ def _shifted(x, k, first):
                for dy in range(3) for dx in range(3))
 
 
+@jax.custom_vjp
+def _taps_dk_conv(x, k):
+    """`conv3x3_taps` with XLA's (looped) convolution for its kernel gradient.
+
+    Instead of the autodiff of the taps (one reduction per tap); its input gradient is the taps
+    of the padded output gradient with the flipped kernel.
+    """
+    return conv3x3_taps(x, k)
+
+
+def _taps_dk_conv_fwd(x, k):
+    return conv3x3_taps(x, k), (x, k)
+
+
+def _taps_dk_conv_bwd(res, g):
+    x, k = res
+    dx = conv3x3_taps(jnp.pad(g, ((0, 0), (2, 2), (2, 2), (0, 0))),
+                      jnp.flip(k, (0, 1)).transpose(0, 1, 3, 2))
+    return dx, _conv_bwd[False](x, k, g)[1]
+
+
+_taps_dk_conv.defvjp(_taps_dk_conv_fwd, _taps_dk_conv_bwd)
+
+
 def _nchw(x, k, first):
     """The convolution with channels-first activations (XLA may drop the paired transposes)."""
     y = lax.conv_general_dilated(x.transpose(0, 3, 1, 2), k, (1, 1), "VALID",
@@ -59,6 +90,7 @@ IMPLS = {"grouped": lambda x, k, first: _conv(x, k),
          "patches": _patches,
          "shifted": _shifted,
          "taps": lambda x, k, first: conv3x3_taps(x, k),
+         "taps_dk_conv": lambda x, k, first: _taps_dk_conv(x, k),
          "nchw": _nchw}
 
 

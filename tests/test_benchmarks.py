@@ -70,7 +70,8 @@ def test_the_cnn_benchmark_compares_equal_gradients():
                for k, c in zip(keys[1:], (3, 8, 8), strict=True)]
     grads = {impl: jax.vmap(jax.grad(lambda ks, im, i=impl: module.cnn(i, ks, im, jnp.float32)))(
         kernels, images) for impl in module.IMPLS}
-    assert set(grads) == {"grouped", "looped", "patches", "shifted", "taps", "nchw"}
+    assert set(grads) == {"grouped", "looped", "patches", "shifted", "taps", "taps_dk_conv",
+                          "nchw"}
     for impl, g in grads.items():
         for a, b in zip(g, grads["grouped"], strict=True):
             scale = float(jnp.abs(b).max())
