@@ -12,8 +12,10 @@ onto it, the worst case of a policy pressing an object into the table), `--envs`
 `--steps` steps, each env reset when its episode ends. Reported per task and mode: env steps,
 NaN/Inf in the physics state or the observation, steps the env flagged unstable, objects through
 the table (centre below the table top) or farther than 2 m from the robot base, the lowest
-object centre, and the worst penetration of any contact. Writes results/benchmarks/stress.json
-(card, date, command, git revision).
+object centre, and the worst penetration of any contact. `lowest` says what held the lowest
+object there: that step's observation (hand, fingers, both objects) and every contact deeper
+than 1 mm, by geom name. Writes results/benchmarks/stress.json (card, date, command, git
+revision).
 """
 
 import argparse
@@ -30,12 +32,13 @@ _xla.configure()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
 
 from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.names import TASK_NAMES  # noqa: E402
-from ddpgwb_jax.obs_layout import EE_POS, OBJ0_POS  # noqa: E402
+from ddpgwb_jax.obs_layout import EE_POS, FORCE, OBJ0_POS, OPENING  # noqa: E402
 
 MODES = ("random", "base_noise")  # the default action sources
 ALL_MODES = (*MODES, "press")
@@ -71,6 +74,8 @@ def make_stress(task: str, num_envs: int, steps: int, mode: str):
             z = obj[:, 2]
             dist = d._impl.contact.dist
             depth = jnp.max(jnp.where(jnp.isfinite(dist), -dist, 0.0), initial=0.0)
+            lower = jnp.min(z) < stats["lowest_object_z"]
+            snap = {"obs": nxt.obs, "geom": d._impl.contact.geom, "dist": dist}
             stats = {
                 "nonfinite": stats["nonfinite"] + bad,
                 "unstable": stats["unstable"] + nxt.unstable,
@@ -79,6 +84,8 @@ def make_stress(task: str, num_envs: int, steps: int, mode: str):
                 "lowest_object_z": jnp.minimum(stats["lowest_object_z"], jnp.min(z)),
                 "worst_penetration": jnp.maximum(stats["worst_penetration"], depth),
                 "episodes": stats["episodes"] + (nxt.terminated | nxt.truncated),
+                "lowest": jax.tree.map(lambda new, old: jnp.where(lower, new, old), snap,
+                                       stats["lowest"]),
             }
             done = nxt.terminated | nxt.truncated
             fresh = env.reset(k_reset)
@@ -86,7 +93,12 @@ def make_stress(task: str, num_envs: int, steps: int, mode: str):
             return (state, stats), None
 
         zero = jnp.int32(0)
-        stats = {"nonfinite": zero, "unstable": zero, "through_table": zero, "beyond_2m": zero,
+        # the snapshot's shapes, from a step that is traced but never run
+        blank = jax.eval_shape(lambda k: env.step(env.reset(k), jnp.zeros(5)), k_reset)
+        snap = {"obs": blank.obs, "geom": blank.data._impl.contact.geom,
+                "dist": blank.data._impl.contact.dist}
+        stats = {"lowest": jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), snap),
+                 "nonfinite": zero, "unstable": zero, "through_table": zero, "beyond_2m": zero,
                  "lowest_object_z": jnp.float32(1.0), "worst_penetration": jnp.float32(0.0),
                  "episodes": zero}
         (_, stats), _ = jax.lax.scan(body, (env.reset(k_reset), stats),
@@ -96,12 +108,26 @@ def make_stress(task: str, num_envs: int, steps: int, mode: str):
     def run(key):
         s = jax.vmap(one_env)(jax.random.split(key, num_envs))
         out = {k: jnp.sum(v) for k, v in s.items()
-               if k not in ("lowest_object_z", "worst_penetration")}
+               if k not in ("lowest_object_z", "worst_penetration", "lowest")}
+        out["lowest"] = jax.tree.map(lambda v: v[jnp.argmin(s["lowest_object_z"])], s["lowest"])
         out["lowest_object_z"] = jnp.min(s["lowest_object_z"])
         out["worst_penetration"] = jnp.max(s["worst_penetration"])
         return out
 
-    return jax.jit(run)
+    return jax.jit(run), env
+
+
+def describe(env, snap) -> dict:
+    """The lowest step's snapshot in words: observation entries and contacts deeper than 1 mm."""
+    names = [env.mj_model.geom(i).name or f"geom{i}" for i in range(env.mj_model.ngeom)]
+    obs = np.asarray(snap["obs"])
+    contacts = [[names[int(g[0])], names[int(g[1])], round(-1000 * float(d), 1)]
+                for g, d in zip(np.asarray(snap["geom"]), np.asarray(snap["dist"]), strict=True)
+                if np.isfinite(d) and d < -0.001]
+    return {"hand_pos": obs[EE_POS].round(4).tolist(), "opening": round(float(obs[OPENING]), 4),
+            "finger_force": round(float(obs[FORCE]), 3),
+            "objects": obs[OBJ0_POS.start:].round(4).tolist(),
+            "contacts_mm": sorted(contacts, key=lambda c: -c[2])}
 
 
 def main() -> int:
@@ -141,10 +167,14 @@ def main() -> int:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for task in tasks:
         for mode in modes:
-            fn = make_stress(task, args.envs, args.steps, mode)
+            fn, env = make_stress(task, args.envs, args.steps, mode)
             total = None
             for r in range(args.repeats):
-                out = {k: v.item() for k, v in fn(jax.random.key(r)).items()}
+                raw = fn(jax.random.key(r))
+                lowest = describe(env, raw.pop("lowest"))
+                out = {k: v.item() for k, v in raw.items()}
+                if total is None or out["lowest_object_z"] < total["lowest_object_z"]:
+                    lowest_of_all = lowest
                 if total is None:
                     total = out
                     continue
@@ -152,7 +182,8 @@ def main() -> int:
                     total[k] = (min(total[k], v) if k == "lowest_object_z" else
                                 max(total[k], v) if k == "worst_penetration" else total[k] + v)
             row = {"task": task, "actions": mode,
-                   "env_steps": args.envs * args.steps * args.repeats, **total}
+                   "env_steps": args.envs * args.steps * args.repeats, **total,
+                   "lowest": lowest_of_all}
             rows.append(row)
             print(f"| {task} | {mode} | {row['env_steps']:,} | {row['episodes']:,} | "
                   f"{row['nonfinite']} | {row['unstable']} | {row['through_table']} | "

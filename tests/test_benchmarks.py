@@ -102,3 +102,22 @@ def test_the_image_update_split_counts_every_seed_and_repetition(tmp_path):
     assert rows["actor_forward_backward"]["gflop_per_seed_rep"] > \
         2 * rows["actor_forward"]["gflop_per_seed_rep"]
     assert all(r["ms_per_seed_rep"] > 0 for r in rows.values())
+
+
+def test_the_stress_run_names_what_holds_its_lowest_object():
+    """A closed hand driven down onto the green cube (`press`) sinks it into the table; the
+    snapshot of the lowest step is that step's: the cube's height as counted, and the table's
+    contact with the cube the deepest one."""
+    path = ROOT / "benchmarks" / "stress.py"
+    spec = importlib.util.spec_from_file_location("stress", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    fn, env = module.make_stress("stacking", 4, 30, "press")
+    raw = fn(jax.random.key(0))
+    lowest = module.describe(env, raw.pop("lowest"))
+    assert int(raw["through_table"]) > 0 and float(raw["lowest_object_z"]) < 0.0
+    z = min(lowest["objects"][2], lowest["objects"][8])  # the two objects' centre heights
+    assert abs(z - float(raw["lowest_object_z"])) < 1e-4
+    deepest = lowest["contacts_mm"][0]
+    assert set(deepest[:2]) == {"table", "green_cube"} and deepest[2] > 10.0
+    assert all(c[2] > 1.0 for c in lowest["contacts_mm"])
