@@ -70,7 +70,8 @@ def _taps_dk_conv_fwd(x, k):
 
 def _taps_dk_conv_bwd(res, g):
     x, k = res
-    dx = conv3x3_taps(jnp.pad(g, ((0, 0), (2, 2), (2, 2), (0, 0))),
+    kh, kw = k.shape[:2]
+    dx = conv3x3_taps(jnp.pad(g, ((0, 0), (kh - 1, kh - 1), (kw - 1, kw - 1), (0, 0))),
                       jnp.flip(k, (0, 1)).transpose(0, 1, 3, 2))
     return dx, _conv_bwd[False](x, k, g)[1]
 

@@ -171,10 +171,10 @@ def main() -> int:
             total = None
             for r in range(args.repeats):
                 raw = fn(jax.random.key(r))
-                lowest = describe(env, raw.pop("lowest"))
+                snap = raw.pop("lowest")
                 out = {k: v.item() for k, v in raw.items()}
                 if total is None or out["lowest_object_z"] < total["lowest_object_z"]:
-                    lowest_of_all = lowest
+                    lowest = describe(env, snap)  # the lowest step of all repeats so far
                 if total is None:
                     total = out
                     continue
@@ -183,7 +183,7 @@ def main() -> int:
                                 max(total[k], v) if k == "worst_penetration" else total[k] + v)
             row = {"task": task, "actions": mode,
                    "env_steps": args.envs * args.steps * args.repeats, **total,
-                   "lowest": lowest_of_all}
+                   "lowest": lowest}
             rows.append(row)
             print(f"| {task} | {mode} | {row['env_steps']:,} | {row['episodes']:,} | "
                   f"{row['nonfinite']} | {row['unstable']} | {row['through_table']} | "

@@ -175,13 +175,11 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown eval_overlap {cfg.eval_overlap!r}; valid: {', '.join(OVERLAP)}")
     if cfg.obs == "image":
         registry.check_images(cfg.algo)
-    for name in ("net_dtype", "image_dtype"):
-        if getattr(cfg.agent, name) not in COMPUTE_DTYPES:
+    for name, valid in (("net_dtype", COMPUTE_DTYPES), ("image_dtype", COMPUTE_DTYPES),
+                        ("conv_impl", CONV_IMPLS)):
+        if getattr(cfg.agent, name) not in valid:
             raise ValueError(f"unknown agent.{name} {getattr(cfg.agent, name)!r}; valid: "
-                             f"{', '.join(COMPUTE_DTYPES)}")
-    if cfg.agent.conv_impl not in CONV_IMPLS:
-        raise ValueError(f"unknown agent.conv_impl {cfg.agent.conv_impl!r}; valid: "
-                         f"{', '.join(CONV_IMPLS)}")
+                             f"{', '.join(valid)}")
     if cfg.image_size < 8:
         raise ValueError(f"image_size must be at least 8, got {cfg.image_size}")
     if cfg.update_ratio <= 0 or cfg.seed < 0:
