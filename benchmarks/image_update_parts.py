@@ -20,8 +20,10 @@ For every part XLA's cost analysis of one repetition's program for one seed give
 and bytes accessed; divided by the measured time they give achieved FLOP/s and bytes/s, printed
 beside the card's peaks (`PEAKS`; none on the CPU). `--conv-impls` times each
 `agent.conv_impl` (for `taps` XLA counts the operations of its elementwise program, slices and
-adds included, so compare times, not FLOPs). Writes a JSON file (card, date, command, git
-revision).
+adds included, so compare times, not FLOPs; for `pallas` it takes the kernels' own estimates,
+their arithmetic and each tap's load once). A convolution that fails to compile or run on the
+card is recorded as an error row and the others go on. The JSON file (card, date, command,
+git revision) is written after each convolution's rows.
 """
 
 import argparse
@@ -43,7 +45,9 @@ import jax.numpy as jnp  # noqa: E402
 from train_speed import random_image_batch  # noqa: E402
 
 from ddpgwb_jax import provenance  # noqa: E402
-from ddpgwb_jax.agent.networks import Conv, ImageActor, spatial_softmax  # noqa: E402
+from ddpgwb_jax.agent import pallas_conv  # noqa: E402
+from ddpgwb_jax.agent.networks import (  # noqa: E402
+    Conv, ImageActor, PallasConv, spatial_softmax, spatial_softmax_nchw)
 from ddpgwb_jax.config import resolve  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
@@ -97,6 +101,14 @@ class _Convs(nn.Module):
     @nn.compact
     def __call__(self, frames: jax.Array) -> jax.Array:
         dtype = jnp.dtype(self.dtype)
+        if self.impl == "pallas":
+            x, valid = pallas_conv.to_buffer(frames.reshape(-1, *frames.shape[-3:])), \
+                frames.shape[-3:-1]
+            for i in range(3):
+                x = PallasConv(self.channels, self.dtype, input_grad=i > 0,
+                               scale=1 / 255 if i == 0 else 1.0, name=f"Conv_{i}")(x, valid)
+                valid = (valid[0] - 2, valid[1] - 2)
+            return spatial_softmax_nchw(x.astype(jnp.float32), valid)
         x = frames.reshape(-1, *frames.shape[-3:]).astype(dtype) / jnp.asarray(255, dtype)
         for i in range(3):
             x = nn.relu(Conv(self.channels, self.dtype, input_grad=i > 0, impl=self.impl,
@@ -165,6 +177,24 @@ def parts(num_seeds: int, dtype: str, size: int, reps: int, impl: str = "xla") -
 
     state = jax.jit(jax.vmap(setup))(seed_keys(dataclasses.replace(cfg, seeds=num_seeds)))
     one_seed = jax.tree.map(lambda x: x[0], state)
+    check = {}
+    if impl != "xla":  # on this card, the same keypoints and kernel gradients as XLA's
+        _, batch, params = one_seed
+        xla = _Convs(channels=ImageActor.channels, dtype=dtype)
+        conv_params = {"params": {k: v for k, v in params["params"].items()
+                                  if k.startswith("Conv_")}}
+
+        def both(module):
+            f = jax.jit(lambda p: module.apply(p, batch.frames))
+            g = jax.jit(jax.grad(lambda p: jnp.sum(module.apply(p, batch.frames) ** 2)))
+            return f(conv_params), g(conv_params)
+
+        (k1, g1), (k2, g2) = both(convs), both(xla)
+        check = {"max_keypoint_err_vs_xla": float(jnp.abs(k1 - k2).max()),
+                 "max_rel_grad_err_vs_xla": max(
+                     float(jnp.abs(a - b).max() / (jnp.abs(b).max() + 1e-30))
+                     for a, b in zip(jax.tree.leaves(g1), jax.tree.leaves(g2), strict=True))}
+        print(f"{impl} {dtype} against xla: {check}", flush=True)
     rows = []
     for name, step in (("update", update), ("actor_forward", actor_forward),
                        ("actor_forward_backward", actor_forward_backward),
@@ -184,7 +214,7 @@ def parts(num_seeds: int, dtype: str, size: int, reps: int, impl: str = "xla") -
                      "gflop_per_seed_rep": round(flops / per / 1e9, 4),
                      "mb_per_seed_rep": round(nbytes / per / 1e6, 3),
                      "tflop_per_s": round(flops / seconds / 1e12, 3),
-                     "tb_per_s": round(nbytes / seconds / 1e12, 4)})
+                     "tb_per_s": round(nbytes / seconds / 1e12, 4), **check})
         r = rows[-1]
         print(f"| {name} | {dtype} | {impl} | {r['ms_per_seed_rep']:.3f} "
               f"| {r['gflop_per_seed_rep']:.2f} "
@@ -215,17 +245,26 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{name}: {args.seeds} seeds, batch 256, 2 views of {args.size}x{args.size}")
     print("| part | dtype | conv | ms per seed | GFLOP per seed | MB per seed | TFLOP/s | TB/s |")
     print("|---|---|---|---|---|---|---|---|")
-    rows = [r for i in impls for d in dtypes for r in parts(args.seeds, d, args.size, args.reps, i)]
     peaks = peaks_of(name)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rows, failed = [], 0
+    for i in impls:
+        for d in dtypes:
+            try:
+                rows.extend(parts(args.seeds, d, args.size, args.reps, i))
+            except Exception as e:  # noqa: BLE001  (a kernel the card's compiler refuses)
+                failed += 1
+                message = f"{type(e).__name__}: {e}".splitlines()[0][:300]
+                print(f"| {i} | {d} | failed: {message} |", flush=True)
+                rows.append({"dtype": d, "conv_impl": i, "error": message})
+            doc = {**provenance.stamp(), "card": name, "peaks": peaks, "rows": rows}
+            out.write_text(json.dumps(doc, indent=2) + "\n")
     if peaks:
         print(f"peaks of {name}: {peaks['float32'] / 1e12:.0f} TFLOP/s float32, "
               f"{peaks['bfloat16'] / 1e12:.0f} bfloat16 (dense), {peaks['bytes'] / 1e12:.2f} TB/s")
-    doc = {**provenance.stamp(), "card": name, "peaks": peaks, "rows": rows}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {out}")
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

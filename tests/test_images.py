@@ -319,3 +319,64 @@ def test_a_resumed_image_run_renders_its_frames_again_and_equals_the_uninterrupt
     rows = [[drop(json.loads(ln)) for ln in (tmp_path / d / "metrics.jsonl").read_text()
              .splitlines()] for d in ("full", "part")]
     assert rows[0] == rows[1] and len(rows[0]) == cfg.num_evals * cfg.seeds
+
+
+@pytest.mark.slow
+def test_the_pallas_convolution_is_the_xla_one_in_values_and_gradients():
+    """agent.conv_impl=pallas (interpret mode here): conv + bias + ReLU on channels-first
+    buffers, zero outside the valid region, with lax.conv's values and gradients, per seed."""
+    from ddpgwb_jax.agent import pallas_conv
+    from ddpgwb_jax.agent.networks import ImageActor, _conv
+
+    n, c_in, c_out, h, w, valid = 2, 3, 2, 9, 8, (9, 7)  # the buffer's last column is padding
+    x = jax.random.uniform(jax.random.key(7), (n, c_in, h, w)).at[..., 7:].set(0.0)
+    kernels = jax.random.normal(jax.random.key(8), (2, 3, 3, c_in, c_out))  # one per seed
+    biases = jax.random.normal(jax.random.key(9), (2, c_out)) * 0.5
+
+    def ours(x, k, b):
+        y = pallas_conv.conv3x3_relu(x, k, b, valid)
+        return jnp.moveaxis(y, 1, -1), y
+
+    def ref(x, k, b):
+        xv = jnp.moveaxis(x[:, :, : valid[0], : valid[1]], 1, -1)
+        return jax.nn.relu(_conv(xv, k) + b)
+
+    (got, full), want = jax.vmap(ours, (None, 0, 0))(x, kernels, biases), \
+        jax.vmap(ref, (None, 0, 0))(x, kernels, biases)
+    np.testing.assert_allclose(got[:, :, : h - 2, : valid[1] - 2], want, atol=1e-5)
+    assert float(jnp.abs(full[..., h - 2:, :]).max()) == 0.0  # zero outside the valid region
+    assert float(jnp.abs(full[..., valid[1] - 2:]).max()) == 0.0
+    assert 0.0 < float((want > 0).mean()) < 1.0  # the ReLU cuts somewhere
+
+    weights = jax.random.normal(jax.random.key(10), want.shape[1:])
+
+    def loss(fn):
+        def f(x, k, b):
+            y = fn(x, k, b)
+            y = y[0][:, : h - 2, : valid[1] - 2] if isinstance(y, tuple) else y
+            return (y * weights).sum()
+        return jax.grad(f, (0, 1, 2))
+
+    mine = jax.vmap(loss(ours), (None, 0, 0))(x, kernels, biases)
+    theirs = jax.vmap(loss(ref), (None, 0, 0))(x, kernels, biases)
+    for a, b in zip(mine, theirs, strict=True):
+        if a.ndim == 5:  # the input's gradient: in its valid region
+            a, b = a[..., : valid[0], : valid[1]], b[..., : valid[0], : valid[1]]
+        assert float(jnp.abs(b).max()) > 0
+        np.testing.assert_allclose(a, b, atol=1e-5 * float(jnp.abs(b).max()))
+
+    # the whole actor from uint8 frames (width 6, padded to 8): same parameters, same actions,
+    # same gradients
+    frames = jax.random.randint(jax.random.key(11), (2, 2, 8, 6, 3), 0, 256).astype(jnp.uint8)
+    obs = jax.random.normal(jax.random.key(12), (2, 20))
+    xla = ImageActor(hidden=(16, 16), channels=2)
+    pallas = ImageActor(hidden=(16, 16), channels=2, conv_impl="pallas")
+    params = xla.init(jax.random.key(13), frames, obs)
+    assert jax.tree.structure(pallas.init(jax.random.key(13), frames, obs)) == \
+        jax.tree.structure(params)
+    np.testing.assert_allclose(pallas.apply(params, frames, obs), xla.apply(params, frames, obs),
+                               atol=1e-5)
+    ga = jax.grad(lambda p: (xla.apply(p, frames, obs) ** 2).sum())(params)
+    gb = jax.grad(lambda p: (pallas.apply(p, frames, obs) ** 2).sum())(params)
+    for a, b in zip(jax.tree.leaves(gb), jax.tree.leaves(ga), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-5 * float(jnp.abs(b).max()) + 1e-9)

@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ddpgwb_jax.agent import pallas_conv
 from ddpgwb_jax.obs_layout import PROPRIO
 
 _NHWC = ("NHWC", "HWIO", "NHWC")
@@ -181,6 +182,43 @@ def spatial_softmax(features: jax.Array) -> jax.Array:
     return jnp.concatenate([x, y], axis=-1)
 
 
+def spatial_softmax_nchw(features: jax.Array, valid: tuple[int, int]) -> jax.Array:
+    """`spatial_softmax` of the valid region `valid` = (h, w) of channels-first activations.
+
+    features [..., C, H', W'] (H' >= h, W' >= w) -> [..., 2 * C], the same keypoints as
+    `spatial_softmax` of features[..., :h, :w] moved to channels-last.
+    """
+    h, w = valid
+    *lead, c, _, _ = features.shape
+    flat = features[..., :h, :w].reshape(*lead, c, h * w)
+    attention = jax.nn.softmax(flat, axis=-1)  # over pixels, per channel
+    ys, xs = jnp.meshgrid(jnp.linspace(-1.0, 1.0, h), jnp.linspace(-1.0, 1.0, w), indexing="ij")
+    x = jnp.einsum("...cp,p->...c", attention, xs.reshape(-1))
+    y = jnp.einsum("...cp,p->...c", attention, ys.reshape(-1))
+    return jnp.concatenate([x, y], axis=-1)
+
+
+class PallasConv(nn.Module):
+    """`Conv`'s parameters, computed with its ReLU by the Pallas kernels of `pallas_conv`.
+
+    Works on channels-first buffers with a valid region (see `pallas_conv`).
+    """
+
+    features: int
+    dtype: str = "float32"
+    input_grad: bool = True
+    scale: float = 1.0  # the input's scale (1/255 for uint8 frames)
+
+    @nn.compact
+    def __call__(self, x: jax.Array, valid: tuple[int, int]) -> jax.Array:
+        """x [N, C, H, W] valid in `valid` -> [N, features, H, W] valid in (h - 2, w - 2)."""
+        kernel = self.param("kernel", nn.linear.default_kernel_init,
+                            (3, 3, x.shape[1], self.features), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+        return pallas_conv.conv3x3_relu(x, kernel, bias, tuple(valid), self.scale,
+                                        self.input_grad, self.dtype)
+
+
 class ImageActor(nn.Module):
     """mu(images, proprio) (SPEC §3): one CNN shared by all views, spatial-softmax keypoints.
 
@@ -206,12 +244,24 @@ class ImageActor(nn.Module):
         """frames: uint8 [..., V, H, W, 3]; obs: [..., obs_dim] (its proprioception is used)."""
         *lead, v, h, w, _ = frames.shape
         dtype = jnp.dtype(self.dtype)
+
+        def head(keypoints):
+            x = jnp.concatenate([keypoints, obs[..., : self.proprio_dim]], axis=-1)
+            for size in self.hidden:
+                x = nn.relu(nn.Dense(size)(x))
+            return jnp.tanh(nn.Dense(self.act_dim)(x))
+
+        if self.conv_impl == "pallas":
+            x, valid = pallas_conv.to_buffer(frames.reshape(-1, h, w, 3)), (h, w)
+            for i in range(3):
+                x = PallasConv(self.channels, self.dtype, input_grad=i > 0,
+                               scale=1 / 255 if i == 0 else 1.0, name=f"Conv_{i}")(x, valid)
+                valid = (valid[0] - 2, valid[1] - 2)
+            keypoints = spatial_softmax_nchw(x.astype(jnp.float32), valid)
+            return head(keypoints.reshape(*lead, v * 2 * self.channels))
         x = frames.reshape(-1, h, w, 3).astype(dtype) / jnp.asarray(255, dtype)
         for i in range(3):  # named like nn.Conv's layers, whose parameters these are
             x = nn.relu(Conv(self.channels, self.dtype, input_grad=i > 0, impl=self.conv_impl,
                              name=f"Conv_{i}")(x))
         keypoints = spatial_softmax(x.astype(jnp.float32)).reshape(*lead, v * 2 * self.channels)
-        x = jnp.concatenate([keypoints, obs[..., : self.proprio_dim]], axis=-1)
-        for size in self.hidden:
-            x = nn.relu(nn.Dense(size)(x))
-        return jnp.tanh(nn.Dense(self.act_dim)(x))
+        return head(keypoints)

@@ -1,0 +1,227 @@
+"""The image CNN's 3x3 convolutions as Pallas kernels: conv + bias + ReLU, and its gradient.
+
+`agent.conv_impl=pallas`. Each layer is one kernel launch that reads its input once per tap
+from cache and writes its activation once, and whose backward pass is two kernels (the input
+gradient, a transposed convolution; the kernel and bias gradients, per image, summed after).
+One program handles one image; vmapping (images, seeds) adds grid axes, so per-seed kernels
+stay one launch (no grouped convolution).
+
+Layout: activations are channels-first buffers of one fixed size per image, `[N, C, H, W]`,
+W a power of two (the kernels' loads are rows of W lanes). A layer's output keeps its input's
+buffer size: its valid region is `(hv - 2, wv - 2)` of the input's `(hv, wv)` and everything
+outside it is stored as 0, so the next layer reads zeros there and no slicing happens between
+layers. `to_buffer` makes the first buffer from the frames.
+
+On a GPU the kernels are compiled by Triton; elsewhere they run in Pallas' interpret mode (the
+same program evaluated by XLA), which is how the CPU tests check them against `lax.conv`.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jax.experimental import pallas as pl
+from jax.experimental.pallas import triton as plgpu
+
+ROWS = 8  # output rows per step of the forward and input-gradient loops
+NUM_WARPS = 4
+
+
+def _interpret() -> bool:
+    return jax.default_backend() != "gpu"
+
+
+def _call(kernel, out_shape, flops, nbytes, grid=(), name=None):
+    """One image's kernel (vmapped over images by the caller); `flops` and `nbytes` are its
+    cost as it runs (each tap's load counted once: the re-reads hit the cache), for XLA's cost
+    analysis, which cannot see inside a kernel."""
+    params = None if _interpret() else plgpu.CompilerParams(num_warps=NUM_WARPS)
+    return pl.pallas_call(kernel, out_shape=out_shape, grid=grid, interpret=_interpret(),
+                          compiler_params=params, name=name,
+                          cost_estimate=pl.CostEstimate(flops=int(flops), transcendentals=0,
+                                                        bytes_accessed=int(nbytes)))
+
+
+def _kernel_scalars(k_ref, c_in, c_out):
+    """k[dy][dx][ci][co] as scalars loaded once per program (kernel flat, HWIO order)."""
+    return [[[[k_ref[((dy * 3 + dx) * c_in + ci) * c_out + co] for co in range(c_out)]
+              for ci in range(c_in)] for dx in range(3)] for dy in range(3)]
+
+
+def _fwd_kernel(x_ref, k_ref, b_ref, o_ref, *, c_in, c_out, h, w, valid, scale):
+    hv, wv = valid  # the output's valid rows and columns
+    kv = _kernel_scalars(k_ref, c_in, c_out)
+    bias = [b_ref[co] for co in range(c_out)]
+    r = lax.broadcasted_iota(jnp.int32, (ROWS, w), 0)
+    c = lax.broadcasted_iota(jnp.int32, (ROWS, w), 1)
+
+    def block(i, carry):
+        rows = i * ROWS + r
+        acc = [jnp.zeros((ROWS, w), jnp.float32) for _ in range(c_out)]
+        for dy in range(3):
+            for dx in range(3):
+                rr, cc = rows + dy, c + dx
+                mask = (rr < h) & (cc < w)
+                at = rr * w + cc
+                for ci in range(c_in):
+                    t = plgpu.load(x_ref.at[ci * h * w + at], mask=mask, other=0)
+                    t = t.astype(jnp.float32) * scale
+                    for co in range(c_out):
+                        acc[co] = acc[co] + t * kv[dy][dx][ci][co]
+        keep = (rows < hv) & (c < wv)
+        inside = rows < h
+        for co in range(c_out):
+            y = jnp.where(keep, jnp.maximum(acc[co] + bias[co], 0.0), 0.0)
+            plgpu.store(o_ref.at[co * h * w + rows * w + c], y.astype(o_ref.dtype), mask=inside)
+        return carry
+
+    lax.fori_loop(0, pl.cdiv(h, ROWS), block, 0)
+
+
+def _dx_kernel(g_ref, y_ref, k_ref, o_ref, *, c_in, c_out, h, w):
+    """dx[ci, y, x] = sum over taps and co of gz[co, y - dy, x - dx] k[dy, dx, ci, co]."""
+    kv = _kernel_scalars(k_ref, c_in, c_out)
+    r = lax.broadcasted_iota(jnp.int32, (ROWS, w), 0)
+    c = lax.broadcasted_iota(jnp.int32, (ROWS, w), 1)
+
+    def block(i, carry):
+        rows = i * ROWS + r
+        acc = [jnp.zeros((ROWS, w), jnp.float32) for _ in range(c_in)]
+        for dy in range(3):
+            for dx in range(3):
+                rr, cc = rows - dy, c - dx
+                mask = (rr >= 0) & (rr < h) & (cc >= 0)
+                at = rr * w + cc
+                for co in range(c_out):
+                    g = plgpu.load(g_ref.at[co * h * w + at], mask=mask, other=0)
+                    y = plgpu.load(y_ref.at[co * h * w + at], mask=mask, other=0)
+                    gz = jnp.where(y > 0, g.astype(jnp.float32), 0.0)
+                    for ci in range(c_in):
+                        acc[ci] = acc[ci] + gz * kv[dy][dx][ci][co]
+        inside = rows < h
+        for ci in range(c_in):
+            plgpu.store(o_ref.at[ci * h * w + rows * w + c], acc[ci].astype(o_ref.dtype),
+                        mask=inside)
+        return carry
+
+    lax.fori_loop(0, pl.cdiv(h, ROWS), block, 0)
+
+
+def _dk_kernel(x_ref, g_ref, y_ref, o_ref, *, c_in, c_out, h, w, scale):
+    """Program t < 9: one image's dk[t, ci, co]; program 9: its db[co] (sums over pixels)."""
+    t = pl.program_id(0)
+    c = lax.broadcasted_iota(jnp.int32, (1, w), 1)
+
+    def gz_row(row, co):
+        at = co * h * w + row * w + c
+        g = plgpu.load(g_ref.at[at]).astype(jnp.float32)
+        y = plgpu.load(y_ref.at[at])
+        return jnp.where(y > 0, g, 0.0)
+
+    @pl.when(t < 9)
+    def _():
+        dy, dx = t // 3, t % 3
+
+        def row_step(row, acc):
+            gz = [gz_row(row, co) for co in range(c_out)]
+            rr, cc = row + dy, c + dx
+            mask = (rr < h) & (cc < w)
+            new = []
+            for ci in range(c_in):
+                xs = plgpu.load(x_ref.at[ci * h * w + rr * w + cc], mask=mask, other=0)
+                xs = xs.astype(jnp.float32) * scale
+                new.extend(acc[ci * c_out + co] + xs * gz[co] for co in range(c_out))
+            return tuple(new)
+
+        acc = lax.fori_loop(0, h, row_step,
+                            tuple(jnp.zeros((1, w), jnp.float32) for _ in range(c_in * c_out)))
+        for i in range(c_in * c_out):
+            o_ref[t * c_in * c_out + i] = jnp.sum(acc[i])
+
+    @pl.when(t == 9)
+    def _():
+        def row_step(row, acc):
+            return tuple(a + gz_row(row, co) for co, a in enumerate(acc))
+
+        acc = lax.fori_loop(0, h, row_step,
+                            tuple(jnp.zeros((1, w), jnp.float32) for _ in range(c_out)))
+        for co in range(c_out):
+            o_ref[9 * c_in * c_out + co] = jnp.sum(acc[co])
+
+
+def _check(x, kernel):
+    n, c_in, h, w = x.shape
+    if kernel.shape[:3] != (3, 3, c_in):
+        raise ValueError(f"kernel {kernel.shape} does not fit input channels {c_in}")
+    if w & (w - 1):
+        raise ValueError(f"the buffer's width must be a power of two, got {w}")
+    return n, c_in, kernel.shape[3], h, w
+
+
+def _forward(x, kernel, bias, valid, scale, dtype):
+    n, c_in, c_out, h, w = _check(x, kernel)
+    out_valid = (valid[0] - 2, valid[1] - 2)
+    px = h * w
+    run = _call(functools.partial(_fwd_kernel, c_in=c_in, c_out=c_out, h=h, w=w,
+                                  valid=out_valid, scale=scale),
+                jax.ShapeDtypeStruct((c_out * px,), dtype), 18 * c_in * c_out * px,
+                px * (c_in * x.dtype.itemsize + c_out * dtype.itemsize), name="conv3x3_relu")
+    y = jax.vmap(run, in_axes=(0, None, None))(
+        x.reshape(n, -1), kernel.astype(jnp.float32).reshape(-1), bias.astype(jnp.float32))
+    return y.reshape(n, c_out, h, w)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5, 6))
+def conv3x3_relu(x, kernel, bias, valid, scale=1.0, input_grad=True, dtype="float32"):
+    """relu(conv(x * scale, kernel) + bias) on channels-first buffers (see the module's doc).
+
+    x [N, C_in, H, W] (any real dtype: uint8 frames with scale 1/255), valid region `valid` =
+    (hv, wv); kernel [3, 3, C_in, C_out] (HWIO, as flax's), bias [C_out]. Returns [N, C_out, H,
+    W] in `dtype`, valid in (hv - 2, wv - 2) and 0 elsewhere. `input_grad=False`: no gradient
+    with respect to x (an image).
+    """
+    return _forward(x, kernel, bias, valid, scale, jnp.dtype(dtype))
+
+
+def _vjp_fwd(x, kernel, bias, valid, scale, input_grad, dtype):
+    y = _forward(x, kernel, bias, valid, scale, jnp.dtype(dtype))
+    return y, (x, kernel, bias, y)
+
+
+def _vjp_bwd(valid, scale, input_grad, dtype, res, g):
+    x, kernel, bias, y = res
+    n, c_in, c_out, h, w = _check(x, kernel)
+    flat_k = kernel.astype(jnp.float32).reshape(-1)
+    g, yf = g.reshape(n, -1), y.reshape(n, -1)
+    px, gy_bytes = h * w, c_out * h * w * (g.dtype.itemsize + y.dtype.itemsize)
+    dk_run = _call(functools.partial(_dk_kernel, c_in=c_in, c_out=c_out, h=h, w=w, scale=scale),
+                   jax.ShapeDtypeStruct((9 * c_in * c_out + c_out,), jnp.float32),
+                   18 * c_in * c_out * px + c_out * px,
+                   10 * gy_bytes + 9 * c_in * px * x.dtype.itemsize, grid=(10,),
+                   name="conv3x3_relu_dk")
+    parts = jax.vmap(dk_run)(x.reshape(n, -1), g, yf).sum(0)
+    dk = parts[: 9 * c_in * c_out].reshape(kernel.shape).astype(kernel.dtype)
+    db = parts[9 * c_in * c_out:].astype(bias.dtype)
+    if input_grad:
+        dx_run = _call(functools.partial(_dx_kernel, c_in=c_in, c_out=c_out, h=h, w=w),
+                       jax.ShapeDtypeStruct((c_in * px,), x.dtype), 18 * c_in * c_out * px,
+                       gy_bytes + c_in * px * x.dtype.itemsize, name="conv3x3_relu_dx")
+        dx = jax.vmap(dx_run, in_axes=(0, 0, None))(g, yf, flat_k).reshape(x.shape) * scale
+    else:
+        dx = jnp.zeros_like(x)
+    if not jnp.issubdtype(x.dtype, jnp.inexact):
+        dx = None  # integer frames have no cotangent
+    return dx, dk, db
+
+
+conv3x3_relu.defvjp(_vjp_fwd, _vjp_bwd)
+
+
+def to_buffer(frames: jax.Array) -> jax.Array:
+    """uint8 frames [N, H, W, 3] -> a channels-first buffer [N, 3, H, W'], W' = W padded to a
+    power of two with zeros (which the valid regions leave out)."""
+    w = frames.shape[-2]
+    x = jnp.moveaxis(frames, -1, 1)
+    width = pl.next_power_of_2(w)
+    return x if width == w else jnp.pad(x, ((0, 0), (0, 0), (0, 0), (0, width - w)))
