@@ -47,7 +47,12 @@ from train_speed import random_image_batch  # noqa: E402
 from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.agent import pallas_conv  # noqa: E402
 from ddpgwb_jax.agent.networks import (  # noqa: E402
-    Conv, ImageActor, PallasConv, spatial_softmax, spatial_softmax_nchw)
+    Conv,
+    ImageActor,
+    PallasConv,
+    spatial_softmax,
+    spatial_softmax_nchw,
+)
 from ddpgwb_jax.config import resolve  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402

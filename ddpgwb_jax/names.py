@@ -4,7 +4,8 @@ from ddpgwb_jax.tasks import TASKS as _TASKS
 
 TASK_NAMES = tuple(_TASKS)  # the tasks registered in `ddpgwb_jax.tasks` at import
 CONTROLLER_VARIANTS = ("default", "base0", "base1", "precise")
-CONV_IMPLS = ("xla", "taps", "pallas")  # how the image actor computes its convolutions (agent.conv_impl)
+# how the image actor computes its convolutions (agent.conv_impl)
+CONV_IMPLS = ("xla", "taps", "pallas")
 
 POLICY_FILE = "policy.msgpack"  # a finished run's best actors, next to its config.json
 # Written in a run directory whose env or base controllers were passed to `runner.run` instead of

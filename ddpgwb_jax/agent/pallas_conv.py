@@ -33,9 +33,11 @@ def _interpret() -> bool:
 
 
 def _call(kernel, out_shape, flops, nbytes, grid=(), name=None):
-    """One image's kernel (vmapped over images by the caller); `flops` and `nbytes` are its
-    cost as it runs (each tap's load counted once: the re-reads hit the cache), for XLA's cost
-    analysis, which cannot see inside a kernel."""
+    """One image's kernel (vmapped over images by the caller).
+
+    `flops` and `nbytes` are its cost as it runs (each tap's load counted once: the re-reads
+    hit the cache), for XLA's cost analysis, which cannot see inside a kernel.
+    """
     params = None if _interpret() else plgpu.CompilerParams(num_warps=NUM_WARPS)
     return pl.pallas_call(kernel, out_shape=out_shape, grid=grid, interpret=_interpret(),
                           compiler_params=params, name=name,
@@ -219,8 +221,10 @@ conv3x3_relu.defvjp(_vjp_fwd, _vjp_bwd)
 
 
 def to_buffer(frames: jax.Array) -> jax.Array:
-    """uint8 frames [N, H, W, 3] -> a channels-first buffer [N, 3, H, W'], W' = W padded to a
-    power of two with zeros (which the valid regions leave out)."""
+    """uint8 frames [N, H, W, 3] -> a channels-first buffer [N, 3, H, W'].
+
+    W' is W padded to a power of two with zeros (which the valid regions leave out).
+    """
     w = frames.shape[-2]
     x = jnp.moveaxis(frames, -1, 1)
     width = pl.next_power_of_2(w)
