@@ -2,6 +2,8 @@
 
   python benchmarks/image_update_parts.py --seeds 5 --dtypes float32,bfloat16 --conv-impls xla,taps
   python benchmarks/image_update_parts.py --seeds 1 --size 16 --reps 2 --out /tmp/parts.json  # CPU
+  python benchmarks/image_update_parts.py --seeds 1 --reps 1 --dtypes float32 --conv-impls xla \
+      --cost-only --out results/benchmarks/image_update_cost_cpu.json  # XLA:CPU's counts
 
 The image agent of a stacking run (CNN + spatial-softmax actor over two views, state critic),
 vmapped over `--seeds`, each seed on its own fixed batch of 256 random transitions with random
@@ -106,12 +108,14 @@ class _Convs(nn.Module):
     @nn.compact
     def __call__(self, frames: jax.Array) -> jax.Array:
         dtype = jnp.dtype(self.dtype)
-        if self.impl == "pallas":
+        if self.impl in ("pallas", "pallas_dot"):
             x, valid = pallas_conv.to_buffer(frames.reshape(-1, *frames.shape[-3:])), \
                 frames.shape[-3:-1]
             for i in range(3):
                 x = PallasConv(self.channels, self.dtype, input_grad=i > 0,
-                               scale=1 / 255 if i == 0 else 1.0, name=f"Conv_{i}")(x, valid)
+                               scale=1 / 255 if i == 0 else 1.0,
+                               impl="dot" if self.impl == "pallas_dot" else "fma",
+                               name=f"Conv_{i}")(x, valid)
                 valid = (valid[0] - 2, valid[1] - 2)
             return spatial_softmax_nchw(x.astype(jnp.float32), valid)
         x = frames.reshape(-1, *frames.shape[-3:]).astype(dtype) / jnp.asarray(255, dtype)
@@ -121,8 +125,12 @@ class _Convs(nn.Module):
         return spatial_softmax(x.astype(jnp.float32))
 
 
-def parts(num_seeds: int, dtype: str, size: int, reps: int, impl: str = "xla") -> list[dict]:
-    """The rows of one dtype and convolution: every part's time per seed-repetition, its cost."""
+def parts(num_seeds: int, dtype: str, size: int, reps: int, impl: str = "xla",
+          cost_only: bool = False) -> list[dict]:
+    """The rows of one dtype and convolution: every part's time per seed-repetition, its cost.
+
+    `cost_only`: XLA's counts alone, no timing (the rows' times and rates are None).
+    """
     cfg = resolve(["obs=image", f"image_size={size}", f"agent.image_dtype={dtype}",
                    f"agent.conv_impl={impl}"])
     env = make_env("stacking")
@@ -206,25 +214,29 @@ def parts(num_seeds: int, dtype: str, size: int, reps: int, impl: str = "xla") -
                        ("cnn_forward", cnn_forward),
                        ("cnn_forward_backward", cnn_forward_backward),
                        ("base_actions", base_actions)):
-        seconds, compile_s = time_compiled(repeat(step), (state,))
+        seconds, compile_s = (None, None) if cost_only else time_compiled(repeat(step), (state,))
         # XLA counts a loop's body once (the repetitions' scan, and the loop over seeds that
         # keeps vmapped convolutions fast), so the cost is that of one step of one seed
         flops, nbytes = cost(jax.jit(step).lower(one_seed).compile())
         per = num_seeds * reps
         flops, nbytes = flops * per, nbytes * per  # of the timed program
+        timed = seconds is not None
         rows.append({"part": name, "dtype": dtype, "conv_impl": impl, "seeds": num_seeds,
-                     "image_size": size,
-                     "reps": reps, "ms_per_seed_rep": round(1e3 * seconds / per, 4),
-                     "compile_s": round(compile_s, 1),
+                     "image_size": size, "reps": reps,
+                     "ms_per_seed_rep": round(1e3 * seconds / per, 4) if timed else None,
+                     "compile_s": round(compile_s, 1) if timed else None,
                      "gflop_per_seed_rep": round(flops / per / 1e9, 4),
                      "mb_per_seed_rep": round(nbytes / per / 1e6, 3),
-                     "tflop_per_s": round(flops / seconds / 1e12, 3),
-                     "tb_per_s": round(nbytes / seconds / 1e12, 4), **check})
+                     "tflop_per_s": round(flops / seconds / 1e12, 3) if timed else None,
+                     "tb_per_s": round(nbytes / seconds / 1e12, 4) if timed else None, **check})
         r = rows[-1]
-        print(f"| {name} | {dtype} | {impl} | {r['ms_per_seed_rep']:.3f} "
-              f"| {r['gflop_per_seed_rep']:.2f} "
-              f"| {r['mb_per_seed_rep']:.1f} | {r['tflop_per_s']:.2f} | {r['tb_per_s']:.3f} |",
-              flush=True)
+
+        def f(v, spec):
+            return "-" if v is None else format(v, spec)
+
+        print(f"| {name} | {dtype} | {impl} | {f(r['ms_per_seed_rep'], '.3f')} "
+              f"| {r['gflop_per_seed_rep']:.2f} | {r['mb_per_seed_rep']:.1f} "
+              f"| {f(r['tflop_per_s'], '.2f')} | {f(r['tb_per_s'], '.3f')} |", flush=True)
     return rows
 
 
@@ -235,6 +247,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--conv-impls", default="xla,taps", help="agent.conv_impl values to time")
     p.add_argument("--size", type=int, default=128, help="image height and width")
     p.add_argument("--reps", type=int, default=20, help="repetitions of each part per timing")
+    p.add_argument("--cost-only", action="store_true",
+                   help="XLA's FLOP and byte counts alone, no timing (e.g. XLA:CPU's, which "
+                        "counts the convolutions that XLA:GPU's library calls leave out)")
     p.add_argument("--out",
                    default=str(ROOT / "results" / "benchmarks" / "image_update_parts.json"))
     args = p.parse_args(argv)
@@ -257,13 +272,14 @@ def main(argv: list[str] | None = None) -> int:
     for i in impls:
         for d in dtypes:
             try:
-                rows.extend(parts(args.seeds, d, args.size, args.reps, i))
+                rows.extend(parts(args.seeds, d, args.size, args.reps, i, args.cost_only))
             except Exception as e:  # noqa: BLE001  (a kernel the card's compiler refuses)
                 failed += 1
                 message = f"{type(e).__name__}: {e}".splitlines()[0][:300]
                 print(f"| {i} | {d} | failed: {message} |", flush=True)
                 rows.append({"dtype": d, "conv_impl": i, "error": message})
-            doc = {**provenance.stamp(), "card": name, "peaks": peaks, "rows": rows}
+            doc = {**provenance.stamp(), "card": name, "peaks": peaks,
+                   "cost_only": args.cost_only, "rows": rows}
             out.write_text(json.dumps(doc, indent=2) + "\n")
     if peaks:
         print(f"peaks of {name}: {peaks['float32'] / 1e12:.0f} TFLOP/s float32, "

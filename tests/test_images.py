@@ -322,9 +322,11 @@ def test_a_resumed_image_run_renders_its_frames_again_and_equals_the_uninterrupt
 
 
 @pytest.mark.slow
-def test_the_pallas_convolution_is_the_xla_one_in_values_and_gradients():
-    """agent.conv_impl=pallas (interpret mode here): conv + bias + ReLU on channels-first
-    buffers, zero outside the valid region, with lax.conv's values and gradients, per seed."""
+@pytest.mark.parametrize("conv_impl", ["pallas", "pallas_dot"])
+def test_the_pallas_convolution_is_the_xla_one_in_values_and_gradients(conv_impl):
+    """agent.conv_impl=pallas and pallas_dot (interpret mode here): conv + bias + ReLU on
+    channels-first buffers, zero outside the valid region, with lax.conv's values and
+    gradients, per seed."""
     from ddpgwb_jax.agent import pallas_conv
     from ddpgwb_jax.agent.networks import ImageActor, _conv
 
@@ -334,7 +336,8 @@ def test_the_pallas_convolution_is_the_xla_one_in_values_and_gradients():
     biases = jax.random.normal(jax.random.key(9), (2, c_out)) * 0.5
 
     def ours(x, k, b):
-        y = pallas_conv.conv3x3_relu(x, k, b, valid)
+        y = pallas_conv.conv3x3_relu(x, k, b, valid,
+                                     impl="dot" if conv_impl == "pallas_dot" else "fma")
         return jnp.moveaxis(y, 1, -1), y
 
     def ref(x, k, b):
@@ -370,7 +373,7 @@ def test_the_pallas_convolution_is_the_xla_one_in_values_and_gradients():
     frames = jax.random.randint(jax.random.key(11), (2, 2, 8, 6, 3), 0, 256).astype(jnp.uint8)
     obs = jax.random.normal(jax.random.key(12), (2, 20))
     xla = ImageActor(hidden=(16, 16), channels=2)
-    pallas = ImageActor(hidden=(16, 16), channels=2, conv_impl="pallas")
+    pallas = ImageActor(hidden=(16, 16), channels=2, conv_impl=conv_impl)
     params = xla.init(jax.random.key(13), frames, obs)
     assert jax.tree.structure(pallas.init(jax.random.key(13), frames, obs)) == \
         jax.tree.structure(params)

@@ -208,6 +208,7 @@ class PallasConv(nn.Module):
     dtype: str = "float32"
     input_grad: bool = True
     scale: float = 1.0  # the input's scale (1/255 for uint8 frames)
+    impl: str = "fma"  # pallas_conv.IMPLS
 
     @nn.compact
     def __call__(self, x: jax.Array, valid: tuple[int, int]) -> jax.Array:
@@ -216,7 +217,7 @@ class PallasConv(nn.Module):
                             (3, 3, x.shape[1], self.features), jnp.float32)
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
         return pallas_conv.conv3x3_relu(x, kernel, bias, tuple(valid), self.scale,
-                                        self.input_grad, self.dtype)
+                                        self.input_grad, self.dtype, self.impl)
 
 
 class ImageActor(nn.Module):
@@ -251,11 +252,13 @@ class ImageActor(nn.Module):
                 x = nn.relu(nn.Dense(size)(x))
             return jnp.tanh(nn.Dense(self.act_dim)(x))
 
-        if self.conv_impl == "pallas":
+        if self.conv_impl in ("pallas", "pallas_dot"):
+            impl = "dot" if self.conv_impl == "pallas_dot" else "fma"
             x, valid = pallas_conv.to_buffer(frames.reshape(-1, h, w, 3)), (h, w)
             for i in range(3):
                 x = PallasConv(self.channels, self.dtype, input_grad=i > 0,
-                               scale=1 / 255 if i == 0 else 1.0, name=f"Conv_{i}")(x, valid)
+                               scale=1 / 255 if i == 0 else 1.0, impl=impl,
+                               name=f"Conv_{i}")(x, valid)
                 valid = (valid[0] - 2, valid[1] - 2)
             keypoints = spatial_softmax_nchw(x.astype(jnp.float32), valid)
             return head(keypoints.reshape(*lead, v * 2 * self.channels))

@@ -152,6 +152,140 @@ def _dk_kernel(x_ref, g_ref, y_ref, o_ref, *, c_in, c_out, h, w, scale):
             o_ref[9 * c_in * c_out + co] = jnp.sum(acc[co])
 
 
+# --- the same three kernels on the tensor cores (`agent.conv_impl=pallas_dot`) ---------------
+#
+# A convolution is a matrix product over its taps: out[p, co] = sum_j X[p, j] K[j, co], with
+# j = (tap, ci) and X[p, j] the input at pixel p shifted by the tap. The kernels below gather
+# X in chunks of 16 columns (the smallest dot the tensor cores take), so that 9 x 8 taps and
+# channels are 5 products of [P, 16] x [16, 16] per block of P pixels (3-channel frames: 2),
+# the output channels padded from 8 to 16. The kernel gradient is the same gather's product
+# over pixels: dk[j, co] = sum_p X[p, j] gz[p, co]. Stores index every lane by its own
+# (channel, pixel), masked lanes too: they stay distinct, which interpret mode needs (a masked
+# store there writes back what it read, so two lanes on one address could undo each other).
+
+DOT_ROWS = 2  # image rows per block of pixels in the tensor-core kernels
+CHUNK = 16
+
+
+def _chunk_columns(chunk, c):
+    """(dy, dx, channel, real) of the columns of chunk `chunk` of j = tap * c + channel."""
+    j = chunk * CHUNK + lax.broadcasted_iota(jnp.int32, (1, CHUNK), 1)
+    tap = j // c
+    return tap // 3, tap % 3, j % c, j < 9 * c
+
+
+def _pixels(block, w):
+    p = lax.broadcasted_iota(jnp.int32, (DOT_ROWS * w, 1), 0)
+    return block * DOT_ROWS + p // w, p % w
+
+
+def _kernel_chunks(k_ref, c_in, c_out, transposed):
+    """The kernel's [16, 16] chunks, zero-padded.
+
+    Rows j = (tap, c_in) (transposed: (tap, c_out)), columns the other channel.
+    """
+    c_rows, c_cols = (c_out, c_in) if transposed else (c_in, c_out)
+    col = lax.broadcasted_iota(jnp.int32, (CHUNK, CHUNK), 1)
+    row = lax.broadcasted_iota(jnp.int32, (CHUNK, CHUNK), 0)
+    chunks = []
+    for chunk in range(pl.cdiv(9 * c_rows, CHUNK)):
+        j = chunk * CHUNK + row
+        tap, a = j // c_rows, j % c_rows
+        ci, co = (col, a) if transposed else (a, col)
+        mask = (j < 9 * c_rows) & (col < c_cols)
+        at = jnp.where(mask, (tap * c_in + ci) * c_out + co, 0)
+        chunks.append(plgpu.load(k_ref.at[at], mask=mask, other=0.0))
+    return chunks
+
+
+def _gather(ref, chunk, c, h, w, y, x, sign, relu_ref=None):
+    """X[p, j] of a chunk: ref's channel j % c at pixel (y, x) + sign * tap offset.
+
+    0 outside the buffer; with `relu_ref`, also 0 where relu_ref is not positive (the ReLU's
+    gradient).
+    """
+    dy, dx, ch, real = _chunk_columns(chunk, c)
+    rr, cc = y + sign * dy, x + sign * dx
+    mask = real & (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+    at = jnp.where(mask, ch * h * w + rr * w + cc, 0)
+    v = plgpu.load(ref.at[at], mask=mask, other=0).astype(jnp.float32)
+    if relu_ref is not None:
+        v = jnp.where(plgpu.load(relu_ref.at[at], mask=mask, other=0) > 0, v, 0.0)
+    return v
+
+
+def _dot(a, b, dtype):
+    return plgpu.dot(a.astype(dtype), b.astype(dtype))
+
+
+def _fwd_dot_kernel(x_ref, k_ref, b_ref, o_ref, *, c_in, c_out, h, w, valid, scale, dtype):
+    hv, wv = valid
+    chunks = _kernel_chunks(k_ref, c_in, c_out, transposed=False)
+    co = lax.broadcasted_iota(jnp.int32, (1, CHUNK), 1)
+    bias = plgpu.load(b_ref.at[jnp.where(co < c_out, co, 0)], mask=co < c_out, other=0.0)
+
+    def block(i, carry):
+        y, x = _pixels(i, w)
+        acc = jnp.zeros((DOT_ROWS * w, CHUNK), jnp.float32)
+        for chunk, k in enumerate(chunks):
+            acc = acc + _dot(_gather(x_ref, chunk, c_in, h, w, y, x, 1) * scale, k, dtype)
+        keep = (y < hv) & (x < wv)
+        out = jnp.where(keep, jnp.maximum(acc + bias, 0.0), 0.0)
+        mask = (co < c_out) & (y < h)
+        plgpu.store(o_ref.at[co * h * w + y * w + x],
+                    out.astype(o_ref.dtype), mask=mask)
+        return carry
+
+    lax.fori_loop(0, pl.cdiv(h, DOT_ROWS), block, 0)
+
+
+def _dx_dot_kernel(g_ref, y_ref, k_ref, o_ref, *, c_in, c_out, h, w, dtype):
+    chunks = _kernel_chunks(k_ref, c_in, c_out, transposed=True)
+    ci = lax.broadcasted_iota(jnp.int32, (1, CHUNK), 1)
+
+    def block(i, carry):
+        y, x = _pixels(i, w)
+        acc = jnp.zeros((DOT_ROWS * w, CHUNK), jnp.float32)
+        for chunk, k in enumerate(chunks):
+            acc = acc + _dot(_gather(g_ref, chunk, c_out, h, w, y, x, -1, relu_ref=y_ref), k,
+                             dtype)
+        mask = (ci < c_in) & (y < h)
+        plgpu.store(o_ref.at[ci * h * w + y * w + x],
+                    acc.astype(o_ref.dtype), mask=mask)
+        return carry
+
+    lax.fori_loop(0, pl.cdiv(h, DOT_ROWS), block, 0)
+
+
+def _dk_dot_kernel(x_ref, g_ref, y_ref, o_ref, *, c_in, c_out, h, w, scale, dtype):
+    """One image's dk (rows j = (tap, ci), flat) and, after it, db."""
+    n_chunks = pl.cdiv(9 * c_in, CHUNK)
+    co = lax.broadcasted_iota(jnp.int32, (1, CHUNK), 1)
+
+    def block(i, acc):
+        y, x = _pixels(i, w)
+        mask = (co < c_out) & (y < h)
+        at = jnp.where(mask, co * h * w + y * w + x, 0)
+        g = plgpu.load(g_ref.at[at], mask=mask, other=0).astype(jnp.float32)
+        gz = jnp.where(plgpu.load(y_ref.at[at], mask=mask, other=0) > 0, g, 0.0)
+        new = [a + plgpu.dot(_gather(x_ref, chunk, c_in, h, w, y, x, 1).astype(dtype) * scale,
+                             gz.astype(dtype), trans_a=True)
+               for chunk, a in enumerate(acc[:-1])]
+        return (*new, acc[-1] + jnp.sum(gz, axis=0, keepdims=True))
+
+    init = tuple(jnp.zeros((CHUNK, CHUNK), jnp.float32) for _ in range(n_chunks)) + \
+        (jnp.zeros((1, CHUNK), jnp.float32),)
+    acc = lax.fori_loop(0, pl.cdiv(h, DOT_ROWS), block, init)
+    row = lax.broadcasted_iota(jnp.int32, (CHUNK, CHUNK), 0)
+    col = lax.broadcasted_iota(jnp.int32, (CHUNK, CHUNK), 1)
+    for chunk, a in enumerate(acc[:-1]):
+        j = chunk * CHUNK + row
+        mask = (j < 9 * c_in) & (col < c_out)
+        plgpu.store(o_ref.at[j * c_out + col], a, mask=mask)
+    mask = co < c_out
+    plgpu.store(o_ref.at[9 * c_in * c_out + co], acc[-1], mask=mask)
+
+
 def _check(x, kernel):
     n, c_in, h, w = x.shape
     if kernel.shape[:3] != (3, 3, c_in):
@@ -161,11 +295,13 @@ def _check(x, kernel):
     return n, c_in, kernel.shape[3], h, w
 
 
-def _forward(x, kernel, bias, valid, scale, dtype):
+def _forward(x, kernel, bias, valid, scale, dtype, impl):
     n, c_in, c_out, h, w = _check(x, kernel)
     out_valid = (valid[0] - 2, valid[1] - 2)
     px = h * w
-    run = _call(functools.partial(_fwd_kernel, c_in=c_in, c_out=c_out, h=h, w=w,
+    kernel_fn = (functools.partial(_fwd_dot_kernel, dtype=dtype) if impl == "dot"
+                 else _fwd_kernel)
+    run = _call(functools.partial(kernel_fn, c_in=c_in, c_out=c_out, h=h, w=w,
                                   valid=out_valid, scale=scale),
                 jax.ShapeDtypeStruct((c_out * px,), dtype), 18 * c_in * c_out * px,
                 px * (c_in * x.dtype.itemsize + c_out * dtype.itemsize), name="conv3x3_relu")
@@ -174,39 +310,48 @@ def _forward(x, kernel, bias, valid, scale, dtype):
     return y.reshape(n, c_out, h, w)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5, 6))
-def conv3x3_relu(x, kernel, bias, valid, scale=1.0, input_grad=True, dtype="float32"):
+IMPLS = ("fma", "dot")
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5, 6, 7))
+def conv3x3_relu(x, kernel, bias, valid, scale=1.0, input_grad=True, dtype="float32",
+                 impl="fma"):
     """relu(conv(x * scale, kernel) + bias) on channels-first buffers (see the module's doc).
 
     x [N, C_in, H, W] (any real dtype: uint8 frames with scale 1/255), valid region `valid` =
     (hv, wv); kernel [3, 3, C_in, C_out] (HWIO, as flax's), bias [C_out]. Returns [N, C_out, H,
     W] in `dtype`, valid in (hv - 2, wv - 2) and 0 elsewhere. `input_grad=False`: no gradient
-    with respect to x (an image).
+    with respect to x (an image). `impl`: "fma", the products one tap and channel at a time
+    on the CUDA cores; "dot", taps and channels gathered into matrix products on the tensor
+    cores (TF32 for float32, which rounds the products' inputs to 10 mantissa bits).
     """
-    return _forward(x, kernel, bias, valid, scale, jnp.dtype(dtype))
+    return _forward(x, kernel, bias, valid, scale, jnp.dtype(dtype), impl)
 
 
-def _vjp_fwd(x, kernel, bias, valid, scale, input_grad, dtype):
-    y = _forward(x, kernel, bias, valid, scale, jnp.dtype(dtype))
+def _vjp_fwd(x, kernel, bias, valid, scale, input_grad, dtype, impl):
+    y = _forward(x, kernel, bias, valid, scale, jnp.dtype(dtype), impl)
     return y, (x, kernel, bias, y)
 
 
-def _vjp_bwd(valid, scale, input_grad, dtype, res, g):
+def _vjp_bwd(valid, scale, input_grad, dtype, impl, res, g):
     x, kernel, bias, y = res
     n, c_in, c_out, h, w = _check(x, kernel)
     flat_k = kernel.astype(jnp.float32).reshape(-1)
     g, yf = g.reshape(n, -1), y.reshape(n, -1)
     px, gy_bytes = h * w, c_out * h * w * (g.dtype.itemsize + y.dtype.itemsize)
-    dk_run = _call(functools.partial(_dk_kernel, c_in=c_in, c_out=c_out, h=h, w=w, scale=scale),
+    dot, dtype = impl == "dot", jnp.dtype(dtype)
+    dk_fn = functools.partial(_dk_dot_kernel, dtype=dtype) if dot else _dk_kernel
+    dk_run = _call(functools.partial(dk_fn, c_in=c_in, c_out=c_out, h=h, w=w, scale=scale),
                    jax.ShapeDtypeStruct((9 * c_in * c_out + c_out,), jnp.float32),
                    18 * c_in * c_out * px + c_out * px,
-                   10 * gy_bytes + 9 * c_in * px * x.dtype.itemsize, grid=(10,),
-                   name="conv3x3_relu_dk")
+                   (1 if dot else 10) * gy_bytes + (1 if dot else 9) * c_in * px
+                   * x.dtype.itemsize, grid=() if dot else (10,), name="conv3x3_relu_dk")
     parts = jax.vmap(dk_run)(x.reshape(n, -1), g, yf).sum(0)
     dk = parts[: 9 * c_in * c_out].reshape(kernel.shape).astype(kernel.dtype)
     db = parts[9 * c_in * c_out:].astype(bias.dtype)
     if input_grad:
-        dx_run = _call(functools.partial(_dx_kernel, c_in=c_in, c_out=c_out, h=h, w=w),
+        dx_fn = functools.partial(_dx_dot_kernel, dtype=dtype) if dot else _dx_kernel
+        dx_run = _call(functools.partial(dx_fn, c_in=c_in, c_out=c_out, h=h, w=w),
                        jax.ShapeDtypeStruct((c_in * px,), x.dtype), 18 * c_in * c_out * px,
                        gy_bytes + c_in * px * x.dtype.itemsize, name="conv3x3_relu_dx")
         dx = jax.vmap(dx_run, in_axes=(0, 0, None))(g, yf, flat_k).reshape(x.shape) * scale
