@@ -163,7 +163,7 @@ def _dk_kernel(x_ref, g_ref, y_ref, o_ref, *, c_in, c_out, h, w, scale):
 # (channel, pixel), masked lanes too: they stay distinct, which interpret mode needs (a masked
 # store there writes back what it read, so two lanes on one address could undo each other).
 
-DOT_ROWS = 2  # image rows per block of pixels in the tensor-core kernels
+DOT_ROWS = 1  # image rows per block of pixels in the tensor-core kernels
 CHUNK = 16
 
 
