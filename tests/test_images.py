@@ -383,3 +383,25 @@ def test_the_pallas_convolution_is_the_xla_one_in_values_and_gradients(conv_impl
     gb = jax.grad(lambda p: (pallas.apply(p, frames, obs) ** 2).sum())(params)
     for a, b in zip(jax.tree.leaves(gb), jax.tree.leaves(ga), strict=True):
         np.testing.assert_allclose(a, b, atol=1e-5 * float(jnp.abs(b).max()) + 1e-9)
+
+
+@pytest.mark.slow
+def test_the_pallas_tensor_core_convolution_in_bfloat16_rounds_like_xla_bfloat16():
+    """pallas_dot's bfloat16 kernel gradients are as near float32's as XLA's bfloat16 ones."""
+    from ddpgwb_jax.agent.networks import ImageActor
+
+    frames = jax.random.randint(jax.random.key(14), (3, 2, 12, 8, 3), 0, 256).astype(jnp.uint8)
+    obs = jax.random.normal(jax.random.key(15), (3, 20))
+
+    def grads(**kw):
+        actor = ImageActor(hidden=(16, 16), channels=3, **kw)
+        return jax.grad(lambda p: (actor.apply(p, frames, obs) ** 2).sum())(params)
+
+    params = ImageActor(hidden=(16, 16), channels=3).init(jax.random.key(16), frames, obs)
+    exact = grads()
+    xla16, ours16 = grads(dtype="bfloat16"), grads(dtype="bfloat16", conv_impl="pallas_dot")
+    for layer in ("Conv_0", "Conv_1", "Conv_2"):
+        ref = exact["params"][layer]["kernel"]
+        xla_err = float(jnp.abs(xla16["params"][layer]["kernel"] - ref).max())
+        ours_err = float(jnp.abs(ours16["params"][layer]["kernel"] - ref).max())
+        assert 0 < xla_err and ours_err <= 2 * xla_err + 1e-3 * float(jnp.abs(ref).max())
