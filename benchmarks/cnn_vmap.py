@@ -33,9 +33,9 @@ from jax import lax  # noqa: E402
 from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax.agent.networks import (  # noqa: E402
     _conv,
-    _conv_bwd,
     conv3x3,
     conv3x3_taps,
+    conv3x3_taps_dk_conv,
     spatial_softmax,
 )
 
@@ -54,29 +54,6 @@ def _shifted(x, k, first):
                for dy in range(3) for dx in range(3))
 
 
-@jax.custom_vjp
-def _taps_dk_conv(x, k):
-    """`conv3x3_taps` with XLA's (looped) convolution for its kernel gradient.
-
-    Instead of the autodiff of the taps (one reduction per tap); its input gradient is the taps
-    of the padded output gradient with the flipped kernel.
-    """
-    return conv3x3_taps(x, k)
-
-
-def _taps_dk_conv_fwd(x, k):
-    return conv3x3_taps(x, k), (x, k)
-
-
-def _taps_dk_conv_bwd(res, g):
-    x, k = res
-    kh, kw = k.shape[:2]
-    dx = conv3x3_taps(jnp.pad(g, ((0, 0), (kh - 1, kh - 1), (kw - 1, kw - 1), (0, 0))),
-                      jnp.flip(k, (0, 1)).transpose(0, 1, 3, 2))
-    return dx, _conv_bwd[False](x, k, g)[1]
-
-
-_taps_dk_conv.defvjp(_taps_dk_conv_fwd, _taps_dk_conv_bwd)
 
 
 def _nchw(x, k, first):
@@ -91,7 +68,7 @@ IMPLS = {"grouped": lambda x, k, first: _conv(x, k),
          "patches": _patches,
          "shifted": _shifted,
          "taps": lambda x, k, first: conv3x3_taps(x, k),
-         "taps_dk_conv": lambda x, k, first: _taps_dk_conv(x, k),
+         "taps_dk_conv": lambda x, k, first: conv3x3_taps_dk_conv(x, k, not first),
          "nchw": _nchw}
 
 

@@ -5,7 +5,7 @@ from ddpgwb_jax.tasks import TASKS as _TASKS
 TASK_NAMES = tuple(_TASKS)  # the tasks registered in `ddpgwb_jax.tasks` at import
 CONTROLLER_VARIANTS = ("default", "base0", "base1", "precise")
 # how the image actor computes its convolutions (agent.conv_impl)
-CONV_IMPLS = ("xla", "taps", "pallas", "pallas_dot")
+CONV_IMPLS = ("xla", "taps", "taps_dk_conv", "pallas", "pallas_dot")
 
 POLICY_FILE = "policy.msgpack"  # a finished run's best actors, next to its config.json
 # Written in a run directory whose env or base controllers were passed to `runner.run` instead of

@@ -230,6 +230,14 @@ def test_the_taps_convolution_is_the_xla_one_in_values_and_gradients():
         jax.tree.structure(params)
     np.testing.assert_allclose(taps.apply(params, frames, obs), xla.apply(params, frames, obs),
                                atol=1e-5)
+    # taps_dk_conv: the same values, and the gradients of its own vjp equal XLA's
+    dk_conv = ImageActor(hidden=(32, 32), conv_impl="taps_dk_conv")
+    np.testing.assert_allclose(dk_conv.apply(params, frames, obs),
+                               xla.apply(params, frames, obs), atol=1e-5)
+    ga = jax.grad(lambda p: (xla.apply(p, frames, obs) ** 2).sum())(params)
+    gb = jax.grad(lambda p: (dk_conv.apply(p, frames, obs) ** 2).sum())(params)
+    for a, b in zip(jax.tree.leaves(gb), jax.tree.leaves(ga), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-4 * float(jnp.abs(b).max()) + 1e-9)
 
 
 def test_a_seed_vmapped_image_training_period_has_no_grouped_convolution():

@@ -99,10 +99,40 @@ def conv3x3_taps(x: jax.Array, kernel: jax.Array) -> jax.Array:
                for dy in range(kh) for dx in range(kw) for c in range(c_in))
 
 
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def conv3x3_taps_dk_conv(x: jax.Array, kernel: jax.Array, input_grad: bool = True) -> jax.Array:
+    """`conv3x3_taps` whose gradient is not the autodiff of the taps (one reduction per tap).
+
+    Its input gradient is the taps of the zero-padded output gradient with the flipped,
+    transposed kernel; its kernel gradient is `conv3x3`'s (XLA's convolution, looped over
+    per-seed kernels). `input_grad=False`: zero input gradient (an image).
+    """
+    return conv3x3_taps(x, kernel)
+
+
+def _taps_dk_conv_fwd(x, kernel, input_grad):
+    return conv3x3_taps(x, kernel), (x, kernel)
+
+
+def _taps_dk_conv_bwd(input_grad, res, g):
+    x, kernel = res
+    kh, kw = kernel.shape[:2]
+    if input_grad:
+        padded = jnp.pad(g, [(0, 0)] * (g.ndim - 3) + [(kh - 1, kh - 1), (kw - 1, kw - 1), (0, 0)])
+        dx = conv3x3_taps(padded, jnp.flip(kernel, (0, 1)).transpose(0, 1, 3, 2))
+    else:
+        dx = jnp.zeros_like(x)
+    return dx, _conv_bwd[False](x, kernel, g)[1]
+
+
+conv3x3_taps_dk_conv.defvjp(_taps_dk_conv_fwd, _taps_dk_conv_bwd)
+
+
 class Conv(nn.Module):
     """`nn.Conv(features, (3, 3), padding="VALID")`'s parameters, computed by `conv3x3`.
 
-    `impl="taps"`: by `conv3x3_taps` instead (the same function).
+    `impl="taps"`: by `conv3x3_taps` instead (the same function); `"taps_dk_conv"`: by
+    `conv3x3_taps_dk_conv`.
     """
 
     features: int
@@ -119,6 +149,8 @@ class Conv(nn.Module):
         dtype = jnp.dtype(self.dtype)
         if self.impl == "taps":
             y = conv3x3_taps(x.astype(dtype), kernel.astype(dtype))
+        elif self.impl == "taps_dk_conv":
+            y = conv3x3_taps_dk_conv(x.astype(dtype), kernel.astype(dtype), self.input_grad)
         else:
             y = conv3x3(x.astype(dtype), kernel.astype(dtype), self.input_grad)
         return y + bias.astype(dtype)
