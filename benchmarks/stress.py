@@ -75,7 +75,8 @@ def make_stress(task: str, num_envs: int, steps: int, mode: str):
             dist = d._impl.contact.dist
             depth = jnp.max(jnp.where(jnp.isfinite(dist), -dist, 0.0), initial=0.0)
             lower = jnp.min(z) < stats["lowest_object_z"]
-            snap = {"obs": nxt.obs, "geom": d._impl.contact.geom, "dist": dist}
+            snap = {"obs": nxt.obs, "geom": d._impl.contact.geom, "dist": dist,
+                    "normal_force": normal_forces(d), "arm_force": d.actuator_force[:7]}
             stats = {
                 "nonfinite": stats["nonfinite"] + bad,
                 "unstable": stats["unstable"] + nxt.unstable,
@@ -96,7 +97,9 @@ def make_stress(task: str, num_envs: int, steps: int, mode: str):
         # the snapshot's shapes, from a step that is traced but never run
         blank = jax.eval_shape(lambda k: env.step(env.reset(k), jnp.zeros(5)), k_reset)
         snap = {"obs": blank.obs, "geom": blank.data._impl.contact.geom,
-                "dist": blank.data._impl.contact.dist}
+                "dist": blank.data._impl.contact.dist,
+                "normal_force": jax.eval_shape(normal_forces, blank.data),
+                "arm_force": jax.ShapeDtypeStruct((7,), blank.data.actuator_force.dtype)}
         stats = {"lowest": jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), snap),
                  "nonfinite": zero, "unstable": zero, "through_table": zero, "beyond_2m": zero,
                  "lowest_object_z": jnp.float32(1.0), "worst_penetration": jnp.float32(0.0),
@@ -117,16 +120,36 @@ def make_stress(task: str, num_envs: int, steps: int, mode: str):
     return jax.jit(run), env
 
 
+def normal_forces(d) -> jax.Array:
+    """Each contact's normal force (N), 0 for an inactive one.
+
+    The sum of its pyramid's rows of the constraint force: 2 (condim - 1) rows (1 for a
+    frictionless contact).
+    """
+    c = d._impl.contact
+    rows = jnp.where(c.dim > 1, 2 * (c.dim - 1), 1)
+    i = jnp.arange(6)
+    at = jnp.clip(c.efc_address[:, None] + i, 0, d._impl.efc_force.shape[0] - 1)
+    take = (i < rows[:, None]) & (c.efc_address[:, None] >= 0)
+    return jnp.sum(jnp.where(take, d._impl.efc_force[at], 0.0), axis=1)
+
+
 def describe(env, snap) -> dict:
-    """The lowest step's snapshot in words: observation entries and contacts deeper than 1 mm."""
+    """The lowest step's snapshot in words.
+
+    Observation entries, the arm's joint torques (N m) and the contacts deeper than 1 mm as
+    [geom, geom, depth (mm), normal force (N)].
+    """
     names = [env.mj_model.geom(i).name or f"geom{i}" for i in range(env.mj_model.ngeom)]
     obs = np.asarray(snap["obs"])
-    contacts = [[names[int(g[0])], names[int(g[1])], round(-1000 * float(d), 1)]
-                for g, d in zip(np.asarray(snap["geom"]), np.asarray(snap["dist"]), strict=True)
+    contacts = [[names[int(g[0])], names[int(g[1])], round(-1000 * float(d), 1), round(float(f), 1)]
+                for g, d, f in zip(np.asarray(snap["geom"]), np.asarray(snap["dist"]),
+                                   np.asarray(snap["normal_force"]), strict=True)
                 if np.isfinite(d) and d < -0.001]
     return {"hand_pos": obs[EE_POS].round(4).tolist(), "opening": round(float(obs[OPENING]), 4),
             "finger_force": round(float(obs[FORCE]), 3),
             "objects": obs[OBJ0_POS.start:].round(4).tolist(),
+            "arm_torques": np.asarray(snap["arm_force"]).round(1).tolist(),
             "contacts_mm": sorted(contacts, key=lambda c: -c[2])}
 
 

@@ -121,3 +121,8 @@ def test_the_stress_run_names_what_holds_its_lowest_object():
     deepest = lowest["contacts_mm"][0]
     assert set(deepest[:2]) == {"table", "green_cube"} and deepest[2] > 10.0
     assert all(c[2] > 1.0 for c in lowest["contacts_mm"])
+    # the table pushes back with more than the cube's weight (the arm presses it), and the
+    # arm's joints work against it
+    table = sum(c[3] for c in lowest["contacts_mm"] if set(c[:2]) == {"table", "green_cube"})
+    assert table > 5.0 and len(lowest["arm_torques"]) == 7
+    assert max(abs(t) for t in lowest["arm_torques"]) > 1.0
