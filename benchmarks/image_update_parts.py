@@ -47,14 +47,7 @@ import jax.numpy as jnp  # noqa: E402
 from train_speed import random_image_batch  # noqa: E402
 
 from ddpgwb_jax import provenance  # noqa: E402
-from ddpgwb_jax.agent import pallas_conv  # noqa: E402
-from ddpgwb_jax.agent.networks import (  # noqa: E402
-    Conv,
-    ImageActor,
-    PallasConv,
-    spatial_softmax,
-    spatial_softmax_nchw,
-)
+from ddpgwb_jax.agent.networks import ImageActor, cnn_keypoints  # noqa: E402
 from ddpgwb_jax.config import resolve  # noqa: E402
 from ddpgwb_jax.controllers import make_controller  # noqa: E402
 from ddpgwb_jax.distributed import card  # noqa: E402
@@ -107,22 +100,12 @@ class _Convs(nn.Module):
 
     @nn.compact
     def __call__(self, frames: jax.Array) -> jax.Array:
-        dtype = jnp.dtype(self.dtype)
-        if self.impl in ("pallas", "pallas_dot"):
-            x, valid = pallas_conv.to_buffer(frames.reshape(-1, *frames.shape[-3:])), \
-                frames.shape[-3:-1]
-            for i in range(3):
-                x = PallasConv(self.channels, self.dtype, input_grad=i > 0,
-                               scale=1 / 255 if i == 0 else 1.0,
-                               impl="dot" if self.impl == "pallas_dot" else "fma",
-                               name=f"Conv_{i}")(x, valid)
-                valid = (valid[0] - 2, valid[1] - 2)
-            return spatial_softmax_nchw(x.astype(jnp.float32), valid)
-        x = frames.reshape(-1, *frames.shape[-3:]).astype(dtype) / jnp.asarray(255, dtype)
-        for i in range(3):
-            x = nn.relu(Conv(self.channels, self.dtype, input_grad=i > 0, impl=self.impl,
-                             name=f"Conv_{i}")(x))
-        return spatial_softmax(x.astype(jnp.float32))
+        return cnn_keypoints(frames.reshape(-1, *frames.shape[-3:]), self.channels, self.dtype,
+                             self.impl)
+
+
+def _f(v, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
 
 
 def parts(num_seeds: int, dtype: str, size: int, reps: int, impl: str = "xla",
@@ -230,13 +213,9 @@ def parts(num_seeds: int, dtype: str, size: int, reps: int, impl: str = "xla",
                      "tflop_per_s": round(flops / seconds / 1e12, 3) if timed else None,
                      "tb_per_s": round(nbytes / seconds / 1e12, 4) if timed else None, **check})
         r = rows[-1]
-
-        def f(v, spec):
-            return "-" if v is None else format(v, spec)
-
-        print(f"| {name} | {dtype} | {impl} | {f(r['ms_per_seed_rep'], '.3f')} "
+        print(f"| {name} | {dtype} | {impl} | {_f(r['ms_per_seed_rep'], '.3f')} "
               f"| {r['gflop_per_seed_rep']:.2f} | {r['mb_per_seed_rep']:.1f} "
-              f"| {f(r['tflop_per_s'], '.2f')} | {f(r['tb_per_s'], '.3f')} |", flush=True)
+              f"| {_f(r['tflop_per_s'], '.2f')} | {_f(r['tb_per_s'], '.3f')} |", flush=True)
     return rows
 
 

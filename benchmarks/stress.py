@@ -75,8 +75,7 @@ def make_stress(task: str, num_envs: int, steps: int, mode: str):
             dist = d._impl.contact.dist
             depth = jnp.max(jnp.where(jnp.isfinite(dist), -dist, 0.0), initial=0.0)
             lower = jnp.min(z) < stats["lowest_object_z"]
-            snap = {"obs": nxt.obs, "geom": d._impl.contact.geom, "dist": dist,
-                    "normal_force": normal_forces(d), "arm_force": d.actuator_force[:7]}
+            snap = snapshot(nxt)
             stats = {
                 "nonfinite": stats["nonfinite"] + bad,
                 "unstable": stats["unstable"] + nxt.unstable,
@@ -96,10 +95,7 @@ def make_stress(task: str, num_envs: int, steps: int, mode: str):
         zero = jnp.int32(0)
         # the snapshot's shapes, from a step that is traced but never run
         blank = jax.eval_shape(lambda k: env.step(env.reset(k), jnp.zeros(5)), k_reset)
-        snap = {"obs": blank.obs, "geom": blank.data._impl.contact.geom,
-                "dist": blank.data._impl.contact.dist,
-                "normal_force": jax.eval_shape(normal_forces, blank.data),
-                "arm_force": jax.ShapeDtypeStruct((7,), blank.data.actuator_force.dtype)}
+        snap = jax.eval_shape(snapshot, blank)
         stats = {"lowest": jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), snap),
                  "nonfinite": zero, "unstable": zero, "through_table": zero, "beyond_2m": zero,
                  "lowest_object_z": jnp.float32(1.0), "worst_penetration": jnp.float32(0.0),
@@ -132,6 +128,13 @@ def normal_forces(d) -> jax.Array:
     at = jnp.clip(c.efc_address[:, None] + i, 0, d._impl.efc_force.shape[0] - 1)
     take = (i < rows[:, None]) & (c.efc_address[:, None] >= 0)
     return jnp.sum(jnp.where(take, d._impl.efc_force[at], 0.0), axis=1)
+
+
+def snapshot(state) -> dict:
+    """What `describe` reads of a stepped env state."""
+    d = state.data
+    return {"obs": state.obs, "geom": d._impl.contact.geom, "dist": d._impl.contact.dist,
+            "normal_force": normal_forces(d), "arm_force": d.actuator_force[:7]}
 
 
 def describe(env, snap) -> dict:

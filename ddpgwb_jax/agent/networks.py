@@ -252,6 +252,27 @@ class PallasConv(nn.Module):
                                         self.input_grad, self.dtype, self.impl)
 
 
+def cnn_keypoints(frames: jax.Array, channels: int, dtype: str, conv_impl: str) -> jax.Array:
+    """The image actor's CNN: 3 conv layers (3x3, `channels` filters, ReLU), spatial softmax.
+
+    Called inside a module's compact method, whose submodules `Conv_0`..`Conv_2` (nn.Conv's
+    parameters) it makes; `conv_impl` (CONV_IMPLS) picks how they are computed, all the same
+    function. frames: uint8 [N, H, W, 3] -> [N, 2 * channels] keypoints.
+    """
+    if conv_impl in ("pallas", "pallas_dot"):
+        impl = "dot" if conv_impl == "pallas_dot" else "fma"
+        x, valid = pallas_conv.to_buffer(frames), frames.shape[-3:-1]
+        for i in range(3):
+            x = PallasConv(channels, dtype, input_grad=i > 0, scale=1 / 255 if i == 0 else 1.0,
+                           impl=impl, name=f"Conv_{i}")(x, valid)
+            valid = (valid[0] - 2, valid[1] - 2)
+        return spatial_softmax_nchw(x.astype(jnp.float32), valid)
+    x = frames.astype(dtype) / jnp.asarray(255, dtype)
+    for i in range(3):
+        x = nn.relu(Conv(channels, dtype, input_grad=i > 0, impl=conv_impl, name=f"Conv_{i}")(x))
+    return spatial_softmax(x.astype(jnp.float32))
+
+
 class ImageActor(nn.Module):
     """mu(images, proprio) (SPEC §3): one CNN shared by all views, spatial-softmax keypoints.
 
@@ -276,7 +297,6 @@ class ImageActor(nn.Module):
     def __call__(self, frames: jax.Array, obs: jax.Array) -> jax.Array:
         """frames: uint8 [..., V, H, W, 3]; obs: [..., obs_dim] (its proprioception is used)."""
         *lead, v, h, w, _ = frames.shape
-        dtype = jnp.dtype(self.dtype)
 
         def head(keypoints):
             x = jnp.concatenate([keypoints, obs[..., : self.proprio_dim]], axis=-1)
@@ -284,19 +304,6 @@ class ImageActor(nn.Module):
                 x = nn.relu(nn.Dense(size)(x))
             return jnp.tanh(nn.Dense(self.act_dim)(x))
 
-        if self.conv_impl in ("pallas", "pallas_dot"):
-            impl = "dot" if self.conv_impl == "pallas_dot" else "fma"
-            x, valid = pallas_conv.to_buffer(frames.reshape(-1, h, w, 3)), (h, w)
-            for i in range(3):
-                x = PallasConv(self.channels, self.dtype, input_grad=i > 0,
-                               scale=1 / 255 if i == 0 else 1.0, impl=impl,
-                               name=f"Conv_{i}")(x, valid)
-                valid = (valid[0] - 2, valid[1] - 2)
-            keypoints = spatial_softmax_nchw(x.astype(jnp.float32), valid)
-            return head(keypoints.reshape(*lead, v * 2 * self.channels))
-        x = frames.reshape(-1, h, w, 3).astype(dtype) / jnp.asarray(255, dtype)
-        for i in range(3):  # named like nn.Conv's layers, whose parameters these are
-            x = nn.relu(Conv(self.channels, self.dtype, input_grad=i > 0, impl=self.conv_impl,
-                             name=f"Conv_{i}")(x))
-        keypoints = spatial_softmax(x.astype(jnp.float32)).reshape(*lead, v * 2 * self.channels)
-        return head(keypoints)
+        keypoints = cnn_keypoints(frames.reshape(-1, h, w, 3), self.channels, self.dtype,
+                                  self.conv_impl)
+        return head(keypoints.reshape(*lead, v * 2 * self.channels))

@@ -51,6 +51,30 @@ def _kernel_scalars(k_ref, c_in, c_out):
               for ci in range(c_in)] for dx in range(3)] for dy in range(3)]
 
 
+def _tap_sums(src_ref, relu_ref, weight, rows, c, n_src, n_dst, h, w, sign, scale):
+    """One block's sums over taps and source channels (the forward and input-gradient kernels).
+
+    acc[d] = the sum over taps and s of src[s] shifted by sign * tap, times weight(dy, dx, s,
+    d); 0 outside the buffer, and (with `relu_ref`) where relu_ref is not positive (the ReLU's
+    gradient). rows and c: the block's [ROWS, W] row and column indices.
+    """
+    acc = [jnp.zeros(rows.shape, jnp.float32) for _ in range(n_dst)]
+    for dy in range(3):
+        for dx in range(3):
+            rr, cc = rows + sign * dy, c + sign * dx
+            mask = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+            at = rr * w + cc
+            for src in range(n_src):
+                t = plgpu.load(src_ref.at[src * h * w + at], mask=mask, other=0)
+                t = t.astype(jnp.float32) * scale
+                if relu_ref is not None:
+                    t = jnp.where(plgpu.load(relu_ref.at[src * h * w + at], mask=mask, other=0)
+                                  > 0, t, 0.0)
+                for dst in range(n_dst):
+                    acc[dst] = acc[dst] + t * weight(dy, dx, src, dst)
+    return acc
+
+
 def _fwd_kernel(x_ref, k_ref, b_ref, o_ref, *, c_in, c_out, h, w, valid, scale):
     hv, wv = valid  # the output's valid rows and columns
     kv = _kernel_scalars(k_ref, c_in, c_out)
@@ -60,22 +84,13 @@ def _fwd_kernel(x_ref, k_ref, b_ref, o_ref, *, c_in, c_out, h, w, valid, scale):
 
     def block(i, carry):
         rows = i * ROWS + r
-        acc = [jnp.zeros((ROWS, w), jnp.float32) for _ in range(c_out)]
-        for dy in range(3):
-            for dx in range(3):
-                rr, cc = rows + dy, c + dx
-                mask = (rr < h) & (cc < w)
-                at = rr * w + cc
-                for ci in range(c_in):
-                    t = plgpu.load(x_ref.at[ci * h * w + at], mask=mask, other=0)
-                    t = t.astype(jnp.float32) * scale
-                    for co in range(c_out):
-                        acc[co] = acc[co] + t * kv[dy][dx][ci][co]
+        acc = _tap_sums(x_ref, None, lambda dy, dx, ci, co: kv[dy][dx][ci][co], rows, c,
+                        c_in, c_out, h, w, 1, scale)
         keep = (rows < hv) & (c < wv)
-        inside = rows < h
         for co in range(c_out):
             y = jnp.where(keep, jnp.maximum(acc[co] + bias[co], 0.0), 0.0)
-            plgpu.store(o_ref.at[co * h * w + rows * w + c], y.astype(o_ref.dtype), mask=inside)
+            plgpu.store(o_ref.at[co * h * w + rows * w + c], y.astype(o_ref.dtype),
+                        mask=rows < h)
         return carry
 
     lax.fori_loop(0, pl.cdiv(h, ROWS), block, 0)
@@ -89,22 +104,11 @@ def _dx_kernel(g_ref, y_ref, k_ref, o_ref, *, c_in, c_out, h, w):
 
     def block(i, carry):
         rows = i * ROWS + r
-        acc = [jnp.zeros((ROWS, w), jnp.float32) for _ in range(c_in)]
-        for dy in range(3):
-            for dx in range(3):
-                rr, cc = rows - dy, c - dx
-                mask = (rr >= 0) & (rr < h) & (cc >= 0)
-                at = rr * w + cc
-                for co in range(c_out):
-                    g = plgpu.load(g_ref.at[co * h * w + at], mask=mask, other=0)
-                    y = plgpu.load(y_ref.at[co * h * w + at], mask=mask, other=0)
-                    gz = jnp.where(y > 0, g.astype(jnp.float32), 0.0)
-                    for ci in range(c_in):
-                        acc[ci] = acc[ci] + gz * kv[dy][dx][ci][co]
-        inside = rows < h
+        acc = _tap_sums(g_ref, y_ref, lambda dy, dx, co, ci: kv[dy][dx][ci][co], rows, c,
+                        c_out, c_in, h, w, -1, 1.0)
         for ci in range(c_in):
             plgpu.store(o_ref.at[ci * h * w + rows * w + c], acc[ci].astype(o_ref.dtype),
-                        mask=inside)
+                        mask=rows < h)
         return carry
 
     lax.fori_loop(0, pl.cdiv(h, ROWS), block, 0)
@@ -349,7 +353,9 @@ def _vjp_bwd(valid, scale, input_grad, dtype, impl, res, g):
     parts = jax.vmap(dk_run)(x.reshape(n, -1), g, yf).sum(0)
     dk = parts[: 9 * c_in * c_out].reshape(kernel.shape).astype(kernel.dtype)
     db = parts[9 * c_in * c_out:].astype(bias.dtype)
-    if input_grad:
+    if not jnp.issubdtype(x.dtype, jnp.inexact):
+        dx = None  # integer frames have no cotangent
+    elif input_grad:
         dx_fn = functools.partial(_dx_dot_kernel, dtype=dtype) if dot else _dx_kernel
         dx_run = _call(functools.partial(dx_fn, c_in=c_in, c_out=c_out, h=h, w=w),
                        jax.ShapeDtypeStruct((c_in * px,), x.dtype), 18 * c_in * c_out * px,
@@ -357,8 +363,6 @@ def _vjp_bwd(valid, scale, input_grad, dtype, impl, res, g):
         dx = jax.vmap(dx_run, in_axes=(0, 0, None))(g, yf, flat_k).reshape(x.shape) * scale
     else:
         dx = jnp.zeros_like(x)
-    if not jnp.issubdtype(x.dtype, jnp.inexact):
-        dx = None  # integer frames have no cotangent
     return dx, dk, db
 
 
