@@ -79,7 +79,30 @@ def table1_md() -> str:
         train = [f"{stat(docs[t], 'train_success')} / {PAPER_TABLE1[m][1][i]:.2f}"
                  for i, t in enumerate(TASKS)]
         lines.append(f"| {title} | " + " | ".join(test + train) + " |")
-    return _with_cards(lines, seen)
+    return _with_cards(lines, seen) + "\n" + device_time("table1", len(METHOD_TITLES)) + "\n"
+
+
+def device_time(experiment: str, methods: int) -> str:
+    """A line with the wall-clock seconds of the experiment's cells so far, per card.
+
+    A trained cell's seeds share one run (its `wall_s`, compiling and the final test included,
+    counted once per run directory); a base controller's cell is its evaluation's `wall_s`.
+    """
+    runs, cells = {}, set()
+    for path in sorted((common.RESULTS / experiment).glob("*/*/seed*.json")):
+        doc = json.loads(path.read_text())
+        cells.add(path.parent)
+        runs[(path.parent, doc.get("run_dir") or path.name)] = (doc["card"], float(doc["wall_s"]))
+    if not runs:
+        return "Device time: no cells yet."
+    per_card: dict[str, float] = {}
+    for card, wall in runs.values():
+        per_card[card] = per_card.get(card, 0.0) + wall
+    total = sum(per_card.values())
+    return (f"Device time of the {len(cells)} cells measured (of {methods * len(TASKS)}): "
+            f"{total:,.0f} s ({total / 60:.1f} min) of wall-clock in {len(runs)} runs, compiling "
+            "and the final tests included (" + "; ".join(
+                f"{c}: {w:,.0f} s" for c, w in sorted(per_card.items())) + ").")
 
 
 def ensemble_md() -> str:

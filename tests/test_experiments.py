@@ -192,6 +192,23 @@ def test_table_cells_mark_a_trained_cell_with_one_seed_as_partial():
     assert plot.stat([], "test_success") == "—"
 
 
+def test_device_time_counts_each_run_once_per_card(tmp_path, monkeypatch):
+    monkeypatch.setattr(common, "RESULTS", tmp_path)
+    docs = {"stacking/ddpgwb/seed0.json": ("H200", 250.0, "runs/s0x2"),
+            "stacking/ddpgwb/seed1.json": ("H200", 250.0, "runs/s0x2"),  # the same run
+            "stacking/base/seed0.json": ("H100", 40.0, None),
+            "cup_cup/her/seed0.json": ("H100", 300.0, "runs/s0x1")}
+    for name, (card, wall, run_dir) in docs.items():
+        path = tmp_path / "table1" / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        doc = {"card": card, "wall_s": wall, **({"run_dir": run_dir} if run_dir else {})}
+        path.write_text(json.dumps(doc))
+    line = plot.device_time("table1", 5)
+    assert line.startswith("Device time of the 3 cells measured (of 15): 590 s (9.8 min)")
+    assert "in 3 runs" in line and "H100: 340 s; H200: 250 s" in line
+    assert plot.device_time("ensemble", 5) == "Device time: no cells yet."
+
+
 def test_controller_table_takes_each_row_from_the_latest_profile(tmp_path, monkeypatch):
     def row(task, sigma, success):
         return {"task": task, "controller": "default", "episode_length": 100, "sigma": sigma,
