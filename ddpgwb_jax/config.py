@@ -62,8 +62,10 @@ class AgentConfig:
     obs_norm: bool = True  # scale the state inputs by the env's fixed centre and spread
     rel_features: bool = True  # also feed the env's hand-to-object, object-to-target offsets
     image_dtype: str = "float32"  # obs=image: compute dtype of the CNN (float32 or bfloat16)
-    # obs=image: how the CNN's convolutions are computed: xla (XLA's convolution) or taps
-    # (shifted slices times kernel rows, fused by XLA); the same function either way
+    # obs=image: how the CNN's convolutions are computed, the same function either way: xla
+    # (XLA's convolution), taps (shifted slices times kernel rows, fused by XLA), taps_dk_conv
+    # (taps, with XLA's convolution for the kernel gradient), pallas / pallas_dot (Pallas
+    # kernels on the CUDA cores / as matrix products on the tensor cores)
     conv_impl: str = "xla"
     # compute dtype of the state actor's and the critic's hidden layers (float32 or bfloat16;
     # parameters, output layers and losses stay float32)
