@@ -70,36 +70,36 @@ def table1_md() -> str:
     head = ("| method | " + " | ".join(f"{TASK_TITLES[t]} test (ours / paper)" for t in TASKS)
             + " | " + " | ".join(f"{TASK_TITLES[t]} train (ours / paper)" for t in TASKS) + " |")
     lines = [head, "|" + "---|" * 7]
-    seen = set()
+    seen, cells = set(), {}
     for m, title in METHOD_TITLES.items():
         docs = {t: load("table1", t, m) for t in TASKS}
+        cells.update({(t, m): d for t, d in docs.items()})
         seen |= set().union(*(cards(d) for d in docs.values()))
         test = [f"{stat(docs[t], 'test_success')} / {PAPER_TABLE1[m][0][i]:.2f}"
                 for i, t in enumerate(TASKS)]
         train = [f"{stat(docs[t], 'train_success')} / {PAPER_TABLE1[m][1][i]:.2f}"
                  for i, t in enumerate(TASKS)]
         lines.append(f"| {title} | " + " | ".join(test + train) + " |")
-    return _with_cards(lines, seen) + "\n" + device_time("table1", len(METHOD_TITLES)) + "\n"
+    return _with_cards(lines, seen) + "\n" + device_time(cells) + "\n"
 
 
-def device_time(experiment: str, methods: int) -> str:
-    """A line with the wall-clock seconds of the experiment's cells so far, per card.
+def device_time(cells: dict[tuple[str, str], list[dict]]) -> str:
+    """A line with the wall-clock seconds of a table's cells so far, per card.
 
-    A trained cell's seeds share one run (its `wall_s`, compiling and the final test included,
-    counted once per run directory); a base controller's cell is its evaluation's `wall_s`.
+    cells: (task, method) -> its seed documents (`load`), measured or not. A trained cell's seeds
+    share one run (its `wall_s`, compiling and the final test included, counted once per run
+    directory); a base controller's cell is its evaluation's `wall_s`.
     """
-    runs, cells = {}, set()
-    for path in sorted((common.RESULTS / experiment).glob("*/*/seed*.json")):
-        doc = json.loads(path.read_text())
-        cells.add(path.parent)
-        runs[(path.parent, doc.get("run_dir") or path.name)] = (doc["card"], float(doc["wall_s"]))
+    runs = {(cell, doc.get("run_dir") or i): (doc["card"], float(doc["wall_s"]))
+            for cell, docs in cells.items() for i, doc in enumerate(docs)}
     if not runs:
         return "Device time: no cells yet."
     per_card: dict[str, float] = {}
     for card, wall in runs.values():
         per_card[card] = per_card.get(card, 0.0) + wall
     total = sum(per_card.values())
-    return (f"Device time of the {len(cells)} cells measured (of {methods * len(TASKS)}): "
+    measured = sum(1 for docs in cells.values() if docs)
+    return (f"Device time of the {measured} cells measured (of {len(cells)}): "
             f"{total:,.0f} s ({total / 60:.1f} min) of wall-clock in {len(runs)} runs, compiling "
             "and the final tests included (" + "; ".join(
                 f"{c}: {w:,.0f} s" for c, w in sorted(per_card.items())) + ").")

@@ -203,10 +203,13 @@ def test_device_time_counts_each_run_once_per_card(tmp_path, monkeypatch):
         path.parent.mkdir(parents=True, exist_ok=True)
         doc = {"card": card, "wall_s": wall, **({"run_dir": run_dir} if run_dir else {})}
         path.write_text(json.dumps(doc))
-    line = plot.device_time("table1", 5)
+    def cells(experiment):
+        return {(t, m): plot.load(experiment, t, m) for t in plot.TASKS for m in plot.METHOD_TITLES}
+
+    line = plot.device_time(cells("table1"))
     assert line.startswith("Device time of the 3 cells measured (of 15): 590 s (9.8 min)")
     assert "in 3 runs" in line and "H100: 340 s; H200: 250 s" in line
-    assert plot.device_time("ensemble", 5) == "Device time: no cells yet."
+    assert plot.device_time(cells("ensemble")) == "Device time: no cells yet."
 
 
 def test_controller_table_takes_each_row_from_the_latest_profile(tmp_path, monkeypatch):
