@@ -88,20 +88,29 @@ def device_time(cells: dict[tuple[str, str], list[dict]]) -> str:
 
     cells: (task, method) -> its seed documents (`load`), measured or not. A trained cell's seeds
     share one run (its `wall_s`, compiling and the final test included, counted once per run
-    directory); a base controller's cell is its evaluation's `wall_s`.
+    directory); a base controller's cell is its evaluation's `wall_s`. Runs made at the same time
+    on one card carry the same `shared_card` name and count once, at the longest of their walls.
     """
-    runs = {(cell, doc.get("run_dir") or i): (doc["card"], float(doc["wall_s"]))
+    runs = {(cell, doc.get("run_dir") or i): doc
             for cell, docs in cells.items() for i, doc in enumerate(docs)}
     if not runs:
         return "Device time: no cells yet."
+    spans: dict[object, tuple[str, float]] = {}
+    for key, doc in runs.items():
+        span = doc.get("shared_card") or key
+        wall = float(doc["wall_s"])
+        if span not in spans or wall > spans[span][1]:
+            spans[span] = (doc["card"], wall)
     per_card: dict[str, float] = {}
-    for card, wall in runs.values():
+    for card, wall in spans.values():
         per_card[card] = per_card.get(card, 0.0) + wall
     total = sum(per_card.values())
     measured = sum(1 for docs in cells.values() if docs)
+    shared = len(runs) - len(spans)
     return (f"Device time of the {measured} cells measured (of {len(cells)}): "
-            f"{total:,.0f} s ({total / 60:.1f} min) of wall-clock in {len(runs)} runs, compiling "
-            "and the final tests included (" + "; ".join(
+            f"{total:,.0f} s ({total / 60:.1f} min) of wall-clock in {len(runs)} runs"
+            + (f" ({len(runs)} runs in {len(spans)} spans of one card each)" if shared else "")
+            + ", compiling and the final tests included (" + "; ".join(
                 f"{c}: {w:,.0f} s" for c, w in sorted(per_card.items())) + ").")
 
 

@@ -211,6 +211,18 @@ def test_device_time_counts_each_run_once_per_card(tmp_path, monkeypatch):
     assert "in 3 runs" in line and "H100: 340 s; H200: 250 s" in line
     assert plot.device_time(cells("ensemble")) == "Device time: no cells yet."
 
+    # two runs side by side on one card: the longer one's wall, once
+    side_by_side = (("cup_cup/ddpgfd/seed0.json", 500.0), ("block_cup/ddpgfd/seed0.json", 520.0))
+    for name, wall in side_by_side:
+        path = tmp_path / "table1" / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"card": "H100", "wall_s": wall, "run_dir": "runs/s0x1",
+                                    "shared_card": "queue 1"}))
+    line = plot.device_time(cells("table1"))
+    assert line.startswith("Device time of the 5 cells measured (of 15): 1,110 s (18.5 min)")
+    assert "in 5 runs (5 runs in 4 spans of one card each)" in line
+    assert "H100: 860 s; H200: 250 s" in line
+
 
 def test_controller_table_takes_each_row_from_the_latest_profile(tmp_path, monkeypatch):
     def row(task, sigma, success):
