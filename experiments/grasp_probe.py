@@ -21,7 +21,18 @@ steps, with N(0, noise) added to every action, records every step and reads off:
   the successes and the other episodes apart;
 * throws: episodes in which object 0 moved more than `THROW` in one env step before the end;
 * launches: episodes in which object 0 flew faster than `LAUNCH` at the end of an env step
-  before the end (faster than a fall from any height the task lets go at), with their outcomes.
+  before the end (faster than a fall from any height the task lets go at), with their outcomes;
+* lost holds: the first step of each episode at which a raised object 0 stops being held
+  (finger force below 1) while the law was not opening and object 0 was more than `NEAR` (xy)
+  from object 1: how often, whether the object then fell (`FELL` within 3 steps) or the force
+  came back within 3 steps (a flicker), and the state just before (opening, finger target, the
+  executed grip action, the force's last steps, object 0's offset from the grasp point, the
+  grasp point's vertical speed), with the outcomes of those episodes;
+* let-gos: from the first step at which the law opens while holding (the gate) to the first
+  step after it not held for 3 steps in a row (the let-go): the steps between, how often the
+  opening was broken off by a closing command (the hold flickering below 1 N, or object 0
+  leaving the 2 cm gate), and object 0's height, xy distance from object 1 and tilt at the last
+  held step, for the successes and the other episodes apart.
 
 `--grip-force N` (the finger servo's force limit; also its gain, scaled from 20 N),
 `--cone elliptic --impratio R`, `--sim-dt S` (the physics timestep), `--wall-mm T` (the blue
@@ -62,7 +73,7 @@ from ddpgwb_jax.envs import core, iiwa, make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
 from ddpgwb_jax.episode import run_episode  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES  # noqa: E402
-from ddpgwb_jax.obs_layout import EE_POS, FORCE, OBJ0_POS, OBJ1_POS  # noqa: E402
+from ddpgwb_jax.obs_layout import EE_POS, FORCE, OBJ0_POS, OBJ1_POS, OPENING  # noqa: E402
 
 HORIZON = 100
 LEAN = 0.2  # rad: a lean counted as the start of tipping
@@ -71,6 +82,8 @@ RAISED = 0.02  # m: object 0 held this far above its start counts as raised (gra
 GRIP_FORCE = 20.0  # N: the committed finger servo's squeeze
 THROW = 0.05  # m in one env step (0.06 s): faster than any commanded motion (0.024 m a step)
 LAUNCH = 2.5  # m/s: faster than a free fall of 0.3 m (2.4 m/s), higher than any release
+NEAR = 0.03  # m: a loss of hold within this xy distance of object 1 is a placing, not a drop
+FELL = 0.01  # m: object 0 this much lower 3 steps after the hold was lost: it fell
 
 
 def _thick_walls(scene: str, config, wall: float) -> mujoco.MjModel:
@@ -173,12 +186,15 @@ def record(task: str, controller: str, episodes: int, noise: float, seed: int,
         base = law(obs)
         return jnp.clip(base + noise * jax.random.normal(k, base.shape), -1.0, 1.0)
 
+    grip_act = mujoco.mj_name2id(env.mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, "gripper")
+
     def emit(step):
         nxt = step.next
         lean = jax.vmap(iiwa.tilt)(nxt.data.xmat[env.ids.object_body].reshape(2, 9))
         return {"obs": nxt.obs, "lean": lean, "success": nxt.success,
                 "failure": nxt.failure | nxt.off_table, "base": law(step.state.obs),
-                "speed": jnp.linalg.norm(nxt.data.qvel[dof0:dof0 + 3])}
+                "speed": jnp.linalg.norm(nxt.data.qvel[dof0:dof0 + 3]),
+                "act": step.action, "grip_target": nxt.data.ctrl[grip_act]}
 
     def episode(key):
         k_reset, k_noise = jax.random.split(key)
@@ -277,7 +293,107 @@ def analyse(tr: dict) -> dict:
         "grasp_offset_m": {k: {"median": med(v), "above_1cm": int(np.sum(np.array(v) > 0.01)),
                                "n": len(v)} for k, v in grasp.items()},
     })
+    out["lost_holds"] = lost_holds(tr)
+    out["let_gos"] = let_gos(tr)
     return out
+
+
+def let_gos(tr: dict) -> dict:
+    """The let-gos of the module docstring."""
+    obs = tr["obs"]
+    held = obs[..., FORCE] >= 1.0
+    obj0, obj1 = obs[..., OBJ0_POS], obs[..., OBJ1_POS]
+    axis_dist = np.linalg.norm(obj0[..., :2] - obj1[..., :2], axis=-1)
+    # the law's grip command for the state reached at step t (tr["base"][t] is the command
+    # for the state acted from, that is for obs[t - 1])
+    grip = np.concatenate([tr["base"][:, 1:, 4], np.zeros_like(tr["base"][:, :1, 4])], axis=1)
+    groups: dict[str, list] = {"success": [], "other": []}
+    never = {"success": 0, "other": 0}
+    for i in range(len(obs)):
+        s = _first(tr["success"][i])
+        end = s if s >= 0 else HORIZON - 1
+        kind = "success" if s >= 0 else "other"
+        opening = held[i] & (grip[i] > 0)
+        gate = _first(opening[:end + 1])
+        if gate < 0:
+            continue
+        free = ~held[i]
+        let_go = next((t for t in range(gate + 1, end + 1) if free[t:t + 3].all()), -1)
+        if let_go < 0:
+            never[kind] += 1
+            continue
+        cmd = grip[i, gate:let_go] > 0  # opening commands, held or not
+        broken = int(np.sum(cmd[:-1] & ~cmd[1:]))
+        t = let_go - 1
+        groups[kind].append((let_go - gate, broken, obj0[i, t, 2], axis_dist[i, t],
+                             tr["lean"][i, t, 0]))
+
+    def summary(rows, n_never):
+        if not rows:
+            return {"n": 0, "never_let_go": n_never}
+        a = np.array(rows, dtype=np.float64)
+
+        def pct(col):
+            return [round(float(q), 4) for q in np.percentile(a[:, col], [10, 50, 90])]
+
+        return {"n": len(rows), "never_let_go": n_never, "steps_p10_50_90": pct(0),
+                "broken_off_mean": round(float(a[:, 1].mean()), 2),
+                "object0_z_p10_50_90": pct(2), "axis_distance_p10_50_90": pct(3),
+                "tilt_p10_50_90": pct(4)}
+
+    return {k: summary(v, never[k]) for k, v in groups.items()}
+
+
+def lost_holds(tr: dict) -> dict:
+    """The lost holds of the module docstring (the first of each episode)."""
+    obs = tr["obs"]
+    held = obs[..., FORCE] >= 1.0
+    obj0, obj1, ee = obs[..., OBJ0_POS], obs[..., OBJ1_POS], obs[..., EE_POS]
+    axis_dist = np.linalg.norm(obj0[..., :2] - obj1[..., :2], axis=-1)
+    rows = []
+    for i in range(len(obs)):
+        s, f = _first(tr["success"][i]), _first(tr["failure"][i])
+        end = min(t for t in (s, f, HORIZON - 1) if t >= 0)
+        kind = "success" if s == end and s >= 0 else "failure" if f == end and f >= 0 \
+            else "neither"
+        raised = held[i] & (obj0[i, :, 2] > obj0[i, 0, 2] + RAISED)
+        lost = raised[:-1] & ~held[i, 1:] & (tr["base"][i, 1:, 4] <= 0) \
+            & (axis_dist[i, :-1] > NEAR)
+        t = _first(lost[:end])
+        if t < 0:
+            continue
+        t += 1  # the first step not held; t - 1 the last held
+        later = obj0[i, min(t + 3, HORIZON - 1), 2]
+        rows.append({
+            "outcome": kind, "step": t,
+            "fell": bool(obj0[i, t - 1, 2] - later > FELL),
+            "regained": bool(held[i, t:t + 3].any()),
+            "opening": float(obs[i, t - 1, OPENING]),
+            "grip_target": float(tr["grip_target"][i, t - 1]),
+            "grip_action": float(tr["act"][i, t - 1, 4]),
+            "force_last3": [round(float(x), 2) for x in obs[i, max(t - 3, 0):t, FORCE]],
+            "offset_xy": float(np.linalg.norm(obj0[i, t - 1, :2] - ee[i, t - 1, :2])),
+            "offset_z": float(obj0[i, t - 1, 2] - ee[i, t - 1, 2]),
+            "ee_vz": float((ee[i, t - 1, 2] - ee[i, t - 2, 2]) / 0.06) if t >= 2 else 0.0,
+            "object_z": float(obj0[i, t - 1, 2]),
+        })
+
+    def med(key, sub=None):
+        v = [r[key] for r in (sub if sub is not None else rows)]
+        return round(float(np.median(v)), 4) if v else None
+
+    fell = [r for r in rows if r["fell"]]
+    return {
+        "episodes": len(rows),
+        "by_outcome": {k: sum(r["outcome"] == k for r in rows)
+                       for k in ("success", "failure", "neither")},
+        "fell": len(fell), "regained_within_3": sum(r["regained"] for r in rows),
+        "median": {k: med(k) for k in ("step", "opening", "grip_target", "grip_action",
+                                       "offset_xy", "offset_z", "ee_vz", "object_z")},
+        "median_of_falls": {k: med(k, fell) for k in ("opening", "grip_target", "offset_xy",
+                                                      "offset_z", "ee_vz", "object_z")},
+        "rows": rows,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -438,6 +438,89 @@ def test_grasp_probe_reads_tipping_rims_release_and_grasp_off_a_trajectory():
     assert res["grasp_offset_m"]["other"] == {"median": 0.0, "above_1cm": 0, "n": 2}
 
 
+def test_grasp_probe_finds_the_holds_lost_away_from_the_target():
+    import grasp_probe as gp
+    import numpy as np
+
+    from ddpgwb_jax.obs_layout import EE_POS, FORCE, OBJ0_POS, OBJ1_POS, OPENING
+
+    n, T = 3, gp.HORIZON
+    obs = np.zeros((n, T, 20), np.float32)
+    obs[..., OBJ0_POS] = [0.5, 0.0, 0.025]
+    obs[..., OBJ1_POS] = [0.6, 0.0, 0.025]  # 10 cm away: every loss here is away from it
+    obs[..., EE_POS] = [0.5, 0.0, 0.03]
+    obs[..., OPENING] = 0.25
+    z = OBJ0_POS.start + 2
+    for i in range(n):  # each raised to 0.1 m and held from step 10
+        obs[i, 10:, FORCE] = 15.0
+        obs[i, 10:, z] = 0.1
+        obs[i, 10:, EE_POS.start + 2] = 0.105
+    # episode 0: the hold ends at step 30 and the cube falls back to the table
+    obs[0, 30:, FORCE] = 0.0
+    obs[0, 31:, z] = 0.025
+    # episode 1: the force flickers to 0.5 N at step 40 for one step, the cube stays up
+    obs[1, 40, FORCE] = 0.5
+    # episode 2: the law itself opens at step 50 (a release, not a lost hold)
+    obs[2, 50:, FORCE] = 0.0
+    base = np.zeros((n, T, 5), np.float32)
+    base[2, 50:, 4] = 0.5
+    act = np.zeros((n, T, 5), np.float32)
+    act[0, 29, 4] = -0.3
+    tr = {"obs": obs, "lean": np.zeros((n, T, 2), np.float32),
+          "success": np.zeros((n, T), bool), "failure": np.zeros((n, T), bool),
+          "base": base, "speed": np.zeros((n, T), np.float32), "act": act,
+          "grip_target": np.full((n, T), 0.05, np.float32)}
+    res = gp.lost_holds(tr)
+    assert res["episodes"] == 2 and res["by_outcome"]["neither"] == 2
+    assert res["fell"] == 1 and res["regained_within_3"] == 1
+    first, second = res["rows"]
+    assert first["step"] == 30 and first["fell"] and not first["regained"]
+    assert first["grip_action"] == pytest.approx(-0.3)
+    assert first["opening"] == pytest.approx(0.25) and first["grip_target"] == pytest.approx(0.05)
+    assert first["force_last3"] == [15.0, 15.0, 15.0]
+    assert first["offset_z"] == pytest.approx(-0.005)
+    assert second["step"] == 40 and second["regained"] and not second["fell"]
+    assert gp.analyse(tr)["lost_holds"]["episodes"] == 2
+
+
+def test_grasp_probe_times_the_let_go_from_the_gate():
+    import grasp_probe as gp
+    import numpy as np
+
+    from ddpgwb_jax.obs_layout import FORCE, OBJ0_POS, OBJ1_POS
+
+    n, T = 2, gp.HORIZON
+    obs = np.zeros((n, T, 20), np.float32)
+    obs[..., OBJ0_POS] = [0.5, 0.0, 0.12]
+    obs[..., OBJ1_POS] = [0.5, 0.008, 0.025]
+    obs[:, 10:, FORCE] = 15.0
+    base = np.zeros((n, T, 5), np.float32)
+    base[:, :, 4] = -0.3  # closing
+    lean = np.zeros((n, T, 2), np.float32)
+    # episode 0: the law opens for the states of steps 40.. (commands base[41..]); the force
+    # dips below 1 N at step 43 (the law closes for it) and the hold ends at step 48
+    base[0, 41:, 4] = 0.1
+    base[0, 44, 4] = -0.3
+    obs[0, 43, FORCE] = 0.5
+    obs[0, 48:, FORCE] = 0.0
+    lean[0, 47, 0] = 0.05
+    success = np.zeros((n, T), bool)
+    success[0, 55:] = True
+    # episode 1: the gate opens at step 60 and the fingers never let go
+    base[1, 61:, 4] = 0.1
+    tr = {"obs": obs, "lean": lean, "success": success, "failure": np.zeros((n, T), bool),
+          "base": base}
+    res = gp.let_gos(tr)
+    assert res["other"] == {"n": 0, "never_let_go": 1}
+    ok = res["success"]
+    assert ok["n"] == 1 and ok["never_let_go"] == 0
+    assert ok["steps_p10_50_90"] == [8.0, 8.0, 8.0]  # gate at 40, let-go at 48
+    assert ok["broken_off_mean"] == 1.0  # the closing command for the state of step 43
+    assert ok["object0_z_p10_50_90"][1] == pytest.approx(0.12)
+    assert ok["axis_distance_p10_50_90"][1] == pytest.approx(0.008, abs=1e-6)
+    assert ok["tilt_p10_50_90"][1] == pytest.approx(0.05)
+
+
 def test_q_probe_ranks_episodes_by_their_critic_values():
     import numpy as np
     import q_probe
