@@ -39,7 +39,8 @@ steps, with N(0, noise) added to every action, records every step and reads off:
 cup's collision walls T mm thick, grown outward from their inner faces), `--arm-force F` (the
 arm servos' torque limits times F), `--iterations N`, `--ls-iterations L` and `--tolerance T`
 (the constraint solver's; `--iterations` alone raises the line search's to N too) and
-`--rigid-table` (stiff contacts with the table, `rigid_table`) change the loaded scene for
+`--rigid-table` (stiff contacts with the table, `rigid_table`) and `--pad-gap G` (the pads G m
+apart at opening 0, `wider_pads`) change the loaded scene for
 the run, to show what a different grip or contact model
 does; the defaults leave the scene as committed. `--open-to O` makes the controller's open law
 steer to opening O instead of its 0.2 (a faster release, and for `base0` / `base1` a wider
@@ -81,6 +82,7 @@ ON_RIM = 0.12  # m: object 0's centre above this at the step limit (not in a cup
 RAISED = 0.02  # m: object 0 held this far above its start counts as raised (grasped, lifted)
 GRIP_FORCE = 20.0  # N: the committed finger servo's squeeze
 THROW = 0.05  # m in one env step (0.06 s): faster than any commanded motion (0.024 m a step)
+OBJECT_WIDTH = 0.05  # m: every object the tasks grasp (the cubes, the green cup's outside)
 LAUNCH = 2.5  # m/s: faster than a free fall of 0.3 m (2.4 m/s), higher than any release
 NEAR = 0.03  # m: a loss of hold within this xy distance of object 1 is a placing, not a drop
 FELL = 0.01  # m: object 0 this much lower 3 steps after the hold was lost: it fell
@@ -128,9 +130,32 @@ def rigid_table(m: mujoco.MjModel) -> mujoco.MjModel:
     return m
 
 
+def wider_pads(m: mujoco.MjModel, gap: float) -> mujoco.MjModel:
+    """Moves each finger pad (and its touch site) gap / 2 outward (in place); returns `m`.
+
+    The pads then stand `gap` m apart when the fingers are closed (opening 0) and 0.3 f + gap
+    at opening f, so a 5 cm object is held at a smaller opening. The finger servo pulls toward
+    its target 0 with a force in proportion to the finger's travel, so its gain is raised by the
+    ratio of the travels at a 5 cm object (before and after) to keep that object's squeeze at
+    the scene's 20 N; the finger travel, the force limit and the observed opening are unchanged.
+    A probe of the finger geometry, not a scene of the project.
+    """
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"pad_{side}")
+        s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"pad_{side}")
+        m.geom_pos[g, 1] += sign * gap / 2
+        m.site_pos[s, 1] += sign * gap / 2
+    a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "gripper")
+    travel = OBJECT_WIDTH / 2  # each finger's travel at a 5 cm object, pads touching at 0
+    ratio = travel / (travel - gap / 2)
+    m.actuator_gainprm[a, 0] *= ratio
+    m.actuator_biasprm[a, 1] *= ratio
+    return m
+
+
 def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float = 0.0,
                     arm_force: float = 0.0, iterations: int = 0, tolerance: float = 0.0,
-                    ls_iterations: int = 0, stiff_table: bool = False):
+                    ls_iterations: int = 0, stiff_table: bool = False, pad_gap: float = 0.0):
     """`core.load_model` with the gripper, arm, friction and wall settings of this probe."""
     load = core.load_model
 
@@ -143,6 +168,8 @@ def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float =
             m.opt.ls_iterations = ls_iterations
         if stiff_table:
             rigid_table(m)
+        if pad_gap:
+            wider_pads(m, pad_gap)
         if tolerance:  # the solver stops early once its improvement or gradient is below this
             m.opt.tolerance = tolerance
         if arm_force:  # the arm's joint servos' torque limits, scaled
@@ -421,6 +448,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="blue cup collision walls this thick, grown outward (0: the scene's 3)")
     p.add_argument("--tolerance", type=float, default=0.0,
                    help="constraint solver tolerance (0: the scene's, MuJoCo's 1e-8)")
+    p.add_argument("--pad-gap", type=float, default=0.0,
+                   help="pads this far apart (m) at opening 0, moved outward (0: the scene's, "
+                        "touching); a probe of the finger geometry")
     p.add_argument("--open-to", type=float, default=0.0,
                    help="the opening the controller's open law steers to (0: its own, 0.2); "
                         "a probe of how much the release's speed matters")
@@ -429,10 +459,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1 or min(args.noise, args.grip_force, args.impratio, args.sim_dt,
                                 args.wall_mm, args.arm_force, args.iterations,
                                 args.tolerance, args.ls_iterations) < 0 \
+            or not 0 <= args.pad_gap <= 0.045 \
             or not 0 <= args.open_to <= 0.4:
         p.error("--episodes must be positive; --noise, --grip-force, --impratio, --sim-dt, "
                 "--wall-mm, --arm-force, --iterations, --ls-iterations, --tolerance >= 0; "
-                "--open-to in [0, 0.4]")
+                "--open-to in [0, 0.4]; --pad-gap in [0, 0.045] m")
     if args.open_to and args.controller == "precise":
         p.error("--open-to changes the reference law's opening: default, base0 or base1")
     if args.wall_mm and args.task == "stacking":
@@ -442,7 +473,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"output folder {out.parent} does not exist")
     core.load_model = _patched_loader(args.grip_force, args.cone, args.impratio,
                                       args.wall_mm / 1000, args.arm_force, args.iterations,
-                                      args.tolerance, args.ls_iterations, args.rigid_table)
+                                      args.tolerance, args.ls_iterations, args.rigid_table,
+                                      args.pad_gap)
     try:
         tr, rate, solver = record(args.task, args.controller, args.episodes, args.noise, args.seed,
                           args.sim_dt, args.open_to)
@@ -461,7 +493,7 @@ def main(argv: list[str] | None = None) -> int:
            # the solver as loaded (the scene's own, or this probe's --iterations / --tolerance)
            "iterations": solver["iterations"], "ls_iterations": solver["ls_iterations"],
            "tolerance": solver["tolerance"], "rigid_table": args.rigid_table,
-           "open_to": args.open_to or "controller",
+           "open_to": args.open_to or "controller", "pad_gap_m": args.pad_gap,
            **res}
     print(json.dumps(res, indent=1))
     if out is not None:

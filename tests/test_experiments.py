@@ -626,6 +626,40 @@ def test_grasp_probe_rigid_table_stiffens_every_contact_with_the_table_and_no_ot
         assert np.array_equal(stiff.pair_solimp[~on_table], scene.pair_solimp[~on_table])
 
 
+def test_grasp_probe_pad_gap_moves_only_the_pads_outward():
+    import grasp_probe as gp
+    import mujoco
+    import numpy as np
+
+    from ddpgwb_jax.envs.core import EnvConfig, load_model
+
+    scene = load_model("stacking.xml", EnvConfig())
+    wide = gp._patched_loader(0.0, "", 0.0, pad_gap=0.02)("stacking.xml", EnvConfig())
+    left, right = scene.geom("pad_left").id, scene.geom("pad_right").id
+    assert wide.geom_pos[left, 1] - scene.geom_pos[left, 1] == pytest.approx(0.01)
+    assert wide.geom_pos[right, 1] - scene.geom_pos[right, 1] == pytest.approx(-0.01)
+    others = np.setdiff1d(np.arange(scene.ngeom), [left, right])
+    assert np.array_equal(wide.geom_pos[others], scene.geom_pos[others])
+    for side in ("left", "right"):  # the touch sensors move with their pads
+        site = scene.site(f"pad_{side}").id
+        pad = scene.geom(f"pad_{side}").id
+        assert wide.site_pos[site, 1] - scene.site_pos[site, 1] == pytest.approx(
+            wide.geom_pos[pad, 1] - scene.geom_pos[pad, 1])
+    # the servo's pull at a 5 cm object (its target 0) stays the scene's
+    grip = scene.actuator("gripper").id
+    for model, gap in ((scene, 0.0), (wide, 0.02)):
+        q = (gp.OBJECT_WIDTH - gap) / 2
+        pull = model.actuator_gainprm[grip, 0] * 0.0 + model.actuator_biasprm[grip, 1] * q
+        assert pull == pytest.approx(scene.actuator_biasprm[grip, 1] * gp.OBJECT_WIDTH / 2)
+    # fingers closed (qpos0): the pads' inner faces touch in the scene, stand the gap apart here
+    for model, gap in ((scene, 0.0), (wide, 0.02)):
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        axis = data.xmat[model.body("hand").id].reshape(3, 3)[:, 1]
+        y = data.geom_xpos[[left, right]] @ axis
+        assert abs(y[0] - y[1]) - 2 * model.geom_size[left, 1] == pytest.approx(gap, abs=1e-6)
+
+
 @pytest.mark.parametrize("argv", [["--open-to", "0.5"], ["--open-to", "0.3", "--controller",
                                                           "precise"]])
 def test_grasp_probe_refuses_an_opening_out_of_range_or_for_the_template_law(argv, capsys):
