@@ -178,22 +178,26 @@ def main(argv: list[str] | None = None) -> int:
                         "--ls-iterations; 0: the scenes'); likewise")
     p.add_argument("--rigid-table", action="store_true",
                    help="a probe: stiff contacts with the table (grasp_probe.rigid_table)")
+    p.add_argument("--pad-gap", type=float, default=0.0,
+                   help="a probe: the finger pads this far apart (m) when closed "
+                        "(grasp_probe.wider_pads)")
     p.add_argument("--out", default=str(ROOT / "results" / "base_controllers.json"))
     args = p.parse_args(argv)
-    if min(args.ls_iterations, args.iterations) < 0:
-        p.error("--ls-iterations and --iterations must be >= 0")
-    probe = bool(args.ls_iterations or args.iterations or args.rigid_table)
+    if min(args.ls_iterations, args.iterations) < 0 or not 0 <= args.pad_gap <= 0.045:
+        p.error("--ls-iterations and --iterations must be >= 0, --pad-gap in [0, 0.045] m")
+    probe = bool(args.ls_iterations or args.iterations or args.rigid_table or args.pad_gap)
     if probe and Path(args.out).resolve().parent == ROOT / "results":
         # plot.py reads every results/base_controllers*.json as a profile of the scenes
-        p.error("--ls-iterations, --iterations and --rigid-table profile another scene: write "
+        p.error("--ls-iterations, --iterations, --rigid-table and --pad-gap profile another "
+                "scene: write "
                 "it outside results/ itself, e.g. --out results/probes/<folder>/<name>.json")
-    if probe:  # the grasp probe's loader, with the solver and table settings only
+    if probe:  # the grasp probe's loader, with the solver, table and pad settings only
         import grasp_probe
 
         from ddpgwb_jax.envs import core
         core.load_model = grasp_probe._patched_loader(
             0.0, "", 0.0, iterations=args.iterations, ls_iterations=args.ls_iterations,
-            stiff_table=args.rigid_table)
+            stiff_table=args.rigid_table, pad_gap=args.pad_gap)
     tasks = args.tasks.split(",")
     controllers = args.controllers.split(",")
     if args.policy:

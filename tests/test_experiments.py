@@ -373,12 +373,23 @@ def test_profile_refuses_an_unknown_controller_before_any_work(tmp_path):
     assert exit_info.value.code == 2 and not out.exists()
 
 
-def test_profile_of_another_line_search_is_kept_out_of_the_profiles_plot_reads(capsys):
+@pytest.mark.parametrize("argv", [["--ls-iterations", "6"], ["--pad-gap", "0.02"]])
+def test_profile_of_another_scene_is_kept_out_of_the_profiles_plot_reads(argv, capsys):
     import base_controllers as bc
 
     with pytest.raises(SystemExit) as exit_info:
-        bc.main(["--ls-iterations", "6"])  # its default --out is results/base_controllers.json
+        bc.main(argv)  # its default --out is results/base_controllers.json
     assert exit_info.value.code == 2 and "--out" in capsys.readouterr().err
+
+
+def test_profile_refuses_a_pad_gap_out_of_range(tmp_path, capsys):
+    import base_controllers as bc
+
+    out = tmp_path / "profile.json"
+    with pytest.raises(SystemExit) as exit_info:
+        bc.main(["--pad-gap", "0.06", "--out", str(out)])
+    assert exit_info.value.code == 2 and "--pad-gap" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_grasp_probe_reads_tipping_rims_release_and_grasp_off_a_trajectory():
