@@ -244,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
                           + " |", flush=True)
     doc = {**_provenance(sys.argv[1:] if argv is None else argv), "episodes": args.episodes,
            "ls_iterations": args.ls_iterations or "scene", "iterations": args.iterations or "scene",
-           "rigid_table": args.rigid_table, "rows": rows}
+           "rigid_table": args.rigid_table, "pad_gap_m": args.pad_gap, "rows": rows}
     out_path.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out_path}")
     return 0
