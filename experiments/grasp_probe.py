@@ -250,6 +250,15 @@ def _first(mask: np.ndarray) -> int:
     return int(hits[0]) if len(hits) else -1
 
 
+def _ending(tr: dict, i: int) -> tuple[int, str]:
+    """Episode i's last step and how it ended: success, failure or neither, whichever first."""
+    s, f = _first(tr["success"][i]), _first(tr["failure"][i])
+    end = min(t for t in (s, f, HORIZON - 1) if t >= 0)
+    kind = "success" if s == end and s >= 0 else "failure" if f == end and f >= 0 \
+        else "neither"
+    return end, kind
+
+
 def analyse(tr: dict) -> dict:
     """The summary statistics of the module docstring."""
     obs, lean = tr["obs"], tr["lean"]
@@ -263,10 +272,7 @@ def analyse(tr: dict) -> dict:
     launched = {"success": 0, "failure": 0, "neither": 0}
     grasp = {"success": [], "other": []}
     for i in range(len(obs)):
-        s, f = _first(tr["success"][i]), _first(tr["failure"][i])
-        end = min(t for t in (s, f, HORIZON - 1) if t >= 0)
-        kind = "success" if s == end and s >= 0 else "failure" if f == end and f >= 0 \
-            else "neither"
+        end, kind = _ending(tr, i)
         out[kind] += 1
         if kind == "failure":
             t = _first((lean[i, :end + 1] > LEAN).any(-1))
@@ -337,9 +343,8 @@ def let_gos(tr: dict) -> dict:
     groups: dict[str, list] = {"success": [], "other": []}
     never = {"success": 0, "other": 0}
     for i in range(len(obs)):
-        s = _first(tr["success"][i])
-        end = s if s >= 0 else HORIZON - 1
-        kind = "success" if s >= 0 else "other"
+        end, outcome = _ending(tr, i)
+        kind = "success" if outcome == "success" else "other"
         opening = held[i] & (grip[i] > 0)
         gate = _first(opening[:end + 1])
         if gate < 0:
@@ -379,10 +384,7 @@ def lost_holds(tr: dict) -> dict:
     axis_dist = np.linalg.norm(obj0[..., :2] - obj1[..., :2], axis=-1)
     rows = []
     for i in range(len(obs)):
-        s, f = _first(tr["success"][i]), _first(tr["failure"][i])
-        end = min(t for t in (s, f, HORIZON - 1) if t >= 0)
-        kind = "success" if s == end and s >= 0 else "failure" if f == end and f >= 0 \
-            else "neither"
+        end, kind = _ending(tr, i)
         raised = held[i] & (obj0[i, :, 2] > obj0[i, 0, 2] + RAISED)
         lost = raised[:-1] & ~held[i, 1:] & (tr["base"][i, 1:, 4] <= 0) \
             & (axis_dist[i, :-1] > NEAR)

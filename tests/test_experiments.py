@@ -532,6 +532,26 @@ def test_grasp_probe_times_the_let_go_from_the_gate():
     assert ok["tilt_p10_50_90"][1] == pytest.approx(0.05)
 
 
+def test_grasp_probe_reads_no_let_go_after_the_episode_failed():
+    import grasp_probe as gp
+    import numpy as np
+
+    from ddpgwb_jax.obs_layout import FORCE, OBJ0_POS
+
+    T = gp.HORIZON
+    obs = np.zeros((1, T, 20), np.float32)
+    obs[..., OBJ0_POS] = [0.5, 0.0, 0.12]
+    obs[:, 10:70, FORCE] = 15.0  # held until step 70
+    base = np.full((1, T, 5), -0.3, np.float32)
+    base[0, 41:, 4] = 0.1  # the gate opens at step 40
+    failure = np.zeros((1, T), bool)
+    tr = {"obs": obs, "lean": np.zeros((1, T, 2), np.float32),
+          "success": np.zeros((1, T), bool), "failure": failure, "base": base}
+    assert gp.let_gos(tr)["other"]["n"] == 1  # let go at step 70
+    failure[0, 60:] = True  # the cup tipped at step 60: the episode ended there
+    assert gp.let_gos(tr)["other"] == {"n": 0, "never_let_go": 1}
+
+
 def test_q_probe_ranks_episodes_by_their_critic_values():
     import numpy as np
     import q_probe
