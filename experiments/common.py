@@ -199,11 +199,14 @@ def write_seed_results(cell: Cell, run_dir: Path, cfg: dict, summary: dict, comm
 RUN_ONLY = ("eval_overlap",)
 
 
-def import_run(cell: Cell, run_dir: Path) -> list[int]:
+def import_run(cell: Cell, run_dir: Path, extra: tuple[str, ...] = ()) -> list[int]:
     """Adopts a finished run made outside the runner (e.g. by the training CLI) into a cell.
 
-    The run's config must equal the cell's (same task, overrides and seeds) up to RUN_ONLY.
-    Returns the seeds written. Raises ValueError when it does not match or has not finished.
+    The run's config must equal the cell's with `extra` (the runner's --set overrides) applied
+    (same task, overrides and seeds) up to RUN_ONLY. A run outside the cell's folder is copied
+    there, without its checkpoint, as the runner keeps its own runs. The result files keep the
+    git revision the run's summary names. Returns the seeds written. Raises ValueError when it
+    does not match or has not finished.
     """
     from ddpgwb_jax.config import from_dict, resolve_run, to_dict
 
@@ -222,14 +225,20 @@ def import_run(cell: Cell, run_dir: Path) -> list[int]:
     # A setting added after the run was made takes its default, as it would on resume.
     saved = as_saved(from_dict(json.loads((run_dir / "config.json").read_text())))
     want = as_saved(resolve_run(
-        [f"task={cell.task}", *cell.overrides, f"seed={saved['seed']}",
+        [f"task={cell.task}", *cell.overrides, *extra, f"seed={saved['seed']}",
          f"seeds={saved['seeds']}"])[0])
     diff = [k for k in want if k not in RUN_ONLY and want[k] != saved.get(k)]
     if diff:
         raise ValueError(f"{run_dir} differs from {cell.experiment}/{cell.task}/{cell.method} in "
                          f"{diff[0]}: {saved.get(diff[0])!r} vs {want[diff[0]]!r}")
+    kept = live_run_dir(cell, saved["seed"], saved["seeds"])
+    if run_dir.resolve() != kept.resolve() and not run_dir.is_relative_to(ROOT):
+        if kept.exists():
+            shutil.rmtree(kept)
+        shutil.copytree(run_dir, kept, ignore=shutil.ignore_patterns("checkpoint*"))
+        run_dir = kept
     write_seed_results(cell, run_dir, saved, summary, summary["command"],
-                       "unknown (imported run)")
+                       summary.get("git_revision", "unknown (imported run)"))
     return [s["seed"] for s in summary["seeds"]]
 
 
@@ -329,7 +338,7 @@ def run_cells(cells: list[Cell], max_runs: int = 0, extra: tuple[str, ...] = (),
     return runs
 
 
-def _import_cli(cells: list[Cell], path: Path) -> int:
+def _import_cli(cells: list[Cell], path: Path, extra: tuple[str, ...] = ()) -> int:
     """--import-run: adopts an evaluate result file or a finished run into the selected cell.
 
     An evaluate result file goes into a base cell, a run directory into a training cell; exactly
@@ -345,7 +354,7 @@ def _import_cli(cells: list[Cell], path: Path) -> int:
             raise ValueError(f"--import-run of {path} needs exactly one {kind} cell selected "
                              f"(--tasks, --methods), got {len(chosen)}")
         c = chosen[0]
-        what = import_evaluation(c, path) if evaluation else import_run(c, path)
+        what = import_evaluation(c, path) if evaluation else import_run(c, path, extra)
     except (ValueError, KeyError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -421,7 +430,7 @@ def main(default: str, argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     if args.import_run:
-        return _import_cli(cells, Path(args.import_run))
+        return _import_cli(cells, Path(args.import_run), tuple(args.set))
     work = Path(args.work_dir) if args.work_dir else None
     if args.missing:
         todo = [(c, c.missing()) for c in cells if c.missing()]

@@ -164,6 +164,15 @@ def test_runner_skips_done_seeds_and_resumes(tmp_path, monkeypatch, capsys):
     same = common.Cell("copy", "stacking", "ddpgwb", ("algo=ddpgwb", *TINY))
     assert common.import_run(same, cell.folder / "runs" / "s0x3") == [0, 1, 2]
     assert json.loads(same.result(1).read_text())["test"] == doc["test"]
+    # the runner's --set overrides count as the cell's; the run's own revision is kept
+    bare = common.Cell("copy2", "stacking", "ddpgwb", ("algo=ddpgwb",))
+    with pytest.raises(ValueError, match="differs from copy2/stacking/ddpgwb"):
+        common.import_run(bare, cell.folder / "runs" / "s0x3")
+    assert common.import_run(bare, cell.folder / "runs" / "s0x3", TINY) == [0, 1, 2]
+    adopted = json.loads(bare.result(0).read_text())
+    assert adopted["git_revision"] == json.loads(
+        (cell.folder / "runs" / "s0x3" / "summary.json").read_text())["git_revision"]
+    assert (bare.folder / "runs" / "s0x3" / "policy.msgpack").is_file()
     other = common.Cell("copy", "stacking", "her", ("algo=her", *TINY))
     with pytest.raises(ValueError, match="differs from copy/stacking/her in algo"):
         common.import_run(other, cell.folder / "runs" / "s0x3")
