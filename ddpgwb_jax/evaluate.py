@@ -28,7 +28,7 @@ from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax import tasks as task_registry  # noqa: E402
 from ddpgwb_jax.cli import HELP_WORDS, guarded, parse_overrides  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS as VARIANTS  # noqa: E402
-from ddpgwb_jax.names import POLICY_FILE  # noqa: E402
+from ddpgwb_jax.names import PAD_GAP_MAX, POLICY_FILE  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +46,7 @@ class EvaluateConfig:
     policy_seed: int = 0  # a trained run's seed (0-based within its sweep)
     video: str = ""  # .gif or .mp4 file to render episodes into; empty: no video
     video_episodes: int = 2  # episodes in the video
+    pad_gap: float = 0.0  # base controllers: m between the closed pads (a run: its own)
 
 
 def parse_args(argv: list[str]) -> EvaluateConfig:
@@ -63,13 +64,19 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
         run_task = json.loads(Path(cfg.policy, "config.json").read_text())["task"]
         if any(a.startswith("task=") for a in argv) and cfg.task != run_task:
             raise ValueError(f"the run in {cfg.policy} trained on {run_task}, not {cfg.task}")
-        cfg = dataclasses.replace(cfg, task=run_task)
+        run_gap = json.loads(Path(cfg.policy, "config.json").read_text()).get("pad_gap", 0.0)
+        if any(a.startswith("pad_gap=") for a in argv) and cfg.pad_gap != run_gap:
+            raise ValueError(f"the run in {cfg.policy} trained with pad_gap={run_gap}, "
+                             f"not {cfg.pad_gap}")
+        cfg = dataclasses.replace(cfg, task=run_task, pad_gap=run_gap)
     if cfg.video:
         from ddpgwb_jax.video import check_path
 
         check_path(cfg.video)
         if "all" in (cfg.task, cfg.policy) or cfg.video_episodes < 1:
             raise ValueError("a video needs one task, one policy and video_episodes >= 1")
+    if not 0.0 <= cfg.pad_gap <= PAD_GAP_MAX:
+        raise ValueError(f"pad_gap must be in [0, {PAD_GAP_MAX}] m, got {cfg.pad_gap}")
     if min(cfg.episodes, cfg.episode_length, cfg.ensemble_length) < 1:
         raise ValueError("episodes, episode_length and ensemble_length must be positive")
     if cfg.chunk < 0 or (cfg.chunk and cfg.episodes % cfg.chunk):
@@ -103,7 +110,7 @@ def evaluate_controllers(task: str, variants, cfg: EvaluateConfig) -> dict:
     from ddpgwb_jax.evaluation import evaluate
 
     horizon = max(cfg.episode_length, cfg.ensemble_length)
-    env = make_env(task, EnvConfig(episode_length=horizon))
+    env = make_env(task, EnvConfig(episode_length=horizon, pad_gap=cfg.pad_gap))
     chunk = cfg.chunk or cfg.episodes
     compiled = {}  # per control law: numbers and limit are traced, so its variants share one
 
@@ -132,11 +139,13 @@ def make_policy(task: str, policy: str, cfg: EvaluateConfig):
 
     if policy in VARIANTS:
         limit = cfg.ensemble_length if policy in ("base0", "base1") else cfg.episode_length
-        return make_env(task, EnvConfig(episode_length=limit)), make_controller(task, policy), None
+        env = make_env(task, EnvConfig(episode_length=limit, pad_gap=cfg.pad_gap))
+        return env, make_controller(task, policy), None
     from ddpgwb_jax.policies import load_policy
 
     trained = load_policy(policy, cfg.policy_seed)
-    env = make_env(task, EnvConfig(episode_length=trained.cfg.episode_length))
+    env = make_env(task, EnvConfig(episode_length=trained.cfg.episode_length,
+                                   pad_gap=trained.cfg.pad_gap))
     return env, trained.act, trained.cfg.image_size if trained.image else None
 
 

@@ -6,6 +6,8 @@ TASK_NAMES = tuple(_TASKS)  # the tasks registered in `ddpgwb_jax.tasks` at impo
 CONTROLLER_VARIANTS = ("default", "base0", "base1", "precise")
 # how the image actor computes its convolutions (agent.conv_impl)
 CONV_IMPLS = ("xla", "taps", "taps_dk_conv", "pallas", "pallas_dot")
+# the most the closed finger pads may stand apart (pad_gap, m): a 5 cm object is still squeezed
+PAD_GAP_MAX = 0.04
 
 POLICY_FILE = "policy.msgpack"  # a finished run's best actors, next to its config.json
 # Written in a run directory whose env or base controllers were passed to `runner.run` instead of

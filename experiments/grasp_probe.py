@@ -73,7 +73,7 @@ from ddpgwb_jax.controllers import controller_law, controller_params  # noqa: E4
 from ddpgwb_jax.envs import core, iiwa, make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
 from ddpgwb_jax.episode import run_episode  # noqa: E402
-from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES  # noqa: E402
+from ddpgwb_jax.names import CONTROLLER_VARIANTS, PAD_GAP_MAX, TASK_NAMES  # noqa: E402
 from ddpgwb_jax.obs_layout import EE_POS, FORCE, OBJ0_POS, OBJ1_POS, OPENING  # noqa: E402
 
 HORIZON = 100
@@ -82,7 +82,7 @@ ON_RIM = 0.12  # m: object 0's centre above this at the step limit (not in a cup
 RAISED = 0.02  # m: object 0 held this far above its start counts as raised (grasped, lifted)
 GRIP_FORCE = 20.0  # N: the committed finger servo's squeeze
 THROW = 0.05  # m in one env step (0.06 s): faster than any commanded motion (0.024 m a step)
-OBJECT_WIDTH = 0.05  # m: every object the tasks grasp (the cubes, the green cup's outside)
+OBJECT_WIDTH = iiwa.GRASPED_WIDTH  # m: every object the tasks grasp
 LAUNCH = 2.5  # m/s: faster than a free fall of 0.3 m (2.4 m/s), higher than any release
 NEAR = 0.03  # m: a loss of hold within this xy distance of object 1 is a placing, not a drop
 FELL = 0.01  # m: object 0 this much lower 3 steps after the hold was lost: it fell
@@ -131,26 +131,11 @@ def rigid_table(m: mujoco.MjModel) -> mujoco.MjModel:
 
 
 def wider_pads(m: mujoco.MjModel, gap: float) -> mujoco.MjModel:
-    """Moves each finger pad (and its touch site) gap / 2 outward (in place); returns `m`.
+    """The pads `gap` m apart when closed, the squeeze on a 5 cm object kept: `iiwa.widen_pads`.
 
-    The pads then stand `gap` m apart when the fingers are closed (opening 0) and 0.3 f + gap
-    at opening f, so a 5 cm object is held at a smaller opening. The finger servo pulls toward
-    its target 0 with a force in proportion to the finger's travel, so its gain is raised by the
-    ratio of the travels at a 5 cm object (before and after) to keep that object's squeeze at
-    the scene's 20 N; the finger travel, the force limit and the observed opening are unchanged.
-    A probe of the finger geometry, not a scene of the project.
+    The same as the `pad_gap` setting of the env and the training config.
     """
-    for side, sign in (("left", 1.0), ("right", -1.0)):
-        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"pad_{side}")
-        s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"pad_{side}")
-        m.geom_pos[g, 1] += sign * gap / 2
-        m.site_pos[s, 1] += sign * gap / 2
-    a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "gripper")
-    travel = OBJECT_WIDTH / 2  # each finger's travel at a 5 cm object, pads touching at 0
-    ratio = travel / (travel - gap / 2)
-    m.actuator_gainprm[a, 0] *= ratio
-    m.actuator_biasprm[a, 1] *= ratio
-    return m
+    return iiwa.widen_pads(m, gap)
 
 
 def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float = 0.0,
@@ -461,11 +446,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1 or min(args.noise, args.grip_force, args.impratio, args.sim_dt,
                                 args.wall_mm, args.arm_force, args.iterations,
                                 args.tolerance, args.ls_iterations) < 0 \
-            or not 0 <= args.pad_gap <= 0.045 \
+            or not 0 <= args.pad_gap <= PAD_GAP_MAX \
             or not 0 <= args.open_to <= 0.4:
         p.error("--episodes must be positive; --noise, --grip-force, --impratio, --sim-dt, "
                 "--wall-mm, --arm-force, --iterations, --ls-iterations, --tolerance >= 0; "
-                "--open-to in [0, 0.4]; --pad-gap in [0, 0.045] m")
+                f"--open-to in [0, 0.4]; --pad-gap in [0, {PAD_GAP_MAX}] m")
     if args.open_to and args.controller == "precise":
         p.error("--open-to changes the reference law's opening: default, base0 or base1")
     if args.wall_mm and args.task == "stacking":

@@ -322,3 +322,40 @@ def test_cups_have_the_reference_mass_and_inertia(task, cups):
         assert body.mass[0] == pytest.approx(0.5)
         np.testing.assert_allclose(body.inertia, [8e-4] * 3)
         np.testing.assert_allclose(body.ipos, [0, 0, 0], atol=1e-12)  # centre of mass
+
+
+def test_pad_gap_sets_where_the_closed_pads_stand():
+    """EnvConfig.pad_gap moves only the pads and their touch sites; a 5 cm object keeps its
+    20 N squeeze; the training config passes its pad_gap to the env."""
+    from ddpgwb_jax import config
+    from ddpgwb_jax.envs import core, iiwa
+    from ddpgwb_jax.training import make_env_and_controllers
+
+    scene = core.load_model("stacking.xml", EnvConfig())
+    wide = core.load_model("stacking.xml", EnvConfig(pad_gap=0.02))
+    pads = [scene.geom(f"pad_{s}").id for s in ("left", "right")]
+    others = np.setdiff1d(np.arange(scene.ngeom), pads)
+    np.testing.assert_allclose(wide.geom_pos[pads, 1] - scene.geom_pos[pads, 1], [0.01, -0.01])
+    np.testing.assert_array_equal(wide.geom_pos[others], scene.geom_pos[others])
+    grip = scene.actuator("gripper").id
+    for model, gap in ((scene, 0.0), (wide, 0.02)):
+        data = mujoco.MjData(model)
+        travel = (iiwa.GRASPED_WIDTH - gap) / 2  # each finger's slide at a 5 cm object
+        data.qpos[model.joint("finger_left").qposadr[0]] = travel
+        data.qpos[model.joint("finger_right").qposadr[0]] = travel
+        mujoco.mj_forward(model, data)
+        axis = data.xmat[model.body("hand").id].reshape(3, 3)[:, 1]
+        y = data.geom_xpos[pads] @ axis
+        inner = abs(y[0] - y[1]) - 2 * model.geom_size[pads[0], 1]
+        assert inner == pytest.approx(iiwa.GRASPED_WIDTH, abs=1e-6)  # the faces at 5 cm
+        data.ctrl[grip] = 0.0  # closing: the servo's pull at that object
+        mujoco.mj_forward(model, data)
+        assert data.actuator_force[grip] == pytest.approx(-20.0, abs=0.5)
+    with pytest.raises(ValueError, match=r"pad_gap must be in \[0, 0.04\] m, got 0.05"):
+        core.load_model("stacking.xml", EnvConfig(pad_gap=0.05))
+    cfg, _ = config.resolve_run(["pad_gap=0.02"])
+    env, _ = make_env_and_controllers(cfg)
+    assert env.config.pad_gap == 0.02
+    np.testing.assert_array_equal(env.mj_model.geom_pos[pads], wide.geom_pos[pads])
+    with pytest.raises(ValueError, match=r"pad_gap must be in \[0, 0.04\] m, got -0.01"):
+        config.resolve_run(["pad_gap=-0.01"])

@@ -64,11 +64,24 @@ def test_chunked_episodes_have_the_outcomes_of_one_batch(key):
         (["episodes=lots"], "bad value 'lots' for episodes"),
         (["epsiodes=3"], "unknown key 'epsiodes'; valid keys: task, policy, episodes"),
         (["out=/no/such/dir/x.json"], "output folder does not exist"),
+        (["pad_gap=0.1"], r"pad_gap must be in \[0, 0.04\] m, got 0.1"),
     ],
 )
 def test_cli_errors(argv, message):
     with pytest.raises(ValueError, match=message):
         parse_args(argv)
+
+
+def test_a_runs_pad_gap_is_the_evaluations(tmp_path):
+    import json
+
+    (tmp_path / "config.json").write_text(json.dumps({"task": "block_cup", "pad_gap": 0.02}))
+    (tmp_path / "policy.msgpack").write_bytes(b"")
+    cfg = parse_args([f"policy={tmp_path}"])
+    assert (cfg.task, cfg.pad_gap) == ("block_cup", 0.02)
+    with pytest.raises(ValueError, match="trained with pad_gap=0.02, not 0.0"):
+        parse_args([f"policy={tmp_path}", "pad_gap=0"])
+    assert parse_args(["pad_gap=0.03"]).pad_gap == 0.03  # base controllers: as given
 
 
 @pytest.mark.slow

@@ -80,6 +80,7 @@ class EnvConfig:
     object_y: tuple[float, float] = (-0.15, 0.15)
     object_yaw: float = float(np.pi / 4)
     impl: str = "jax"  # MJX backend ("jax"; "warp" where mujoco_warp is installed)
+    pad_gap: float = 0.0  # m between the closed pads (iiwa.widen_pads); 0: they touch (the scene)
 
     @property
     def physics_steps(self) -> int:
@@ -123,13 +124,13 @@ class EnvState:
 
 
 def load_model(scene: str, config: EnvConfig) -> mujoco.MjModel:
-    """Loads a scene from assets/scenes and applies the config's physics timestep."""
+    """Loads a scene from assets/scenes and applies the config's timestep and pad gap."""
     path = iiwa.SCENES_DIR / scene
     if not path.is_file():
         raise FileNotFoundError(f"scene file not found: {path}")
     model = mujoco.MjModel.from_xml_path(str(path))
     model.opt.timestep = config.sim_dt
-    return model
+    return iiwa.widen_pads(model, config.pad_gap)
 
 
 def physics_step(m: mjx.Model, d: mjx.Data, ctrl: jax.Array, n_steps: int) -> mjx.Data:

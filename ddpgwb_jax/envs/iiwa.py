@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from ddpgwb_jax._mjx import mjx
+from ddpgwb_jax.names import PAD_GAP_MAX
 
 ASSETS_DIR = Path(__file__).resolve().parents[2] / "assets"
 SCENES_DIR = ASSETS_DIR / "scenes"
@@ -48,6 +49,38 @@ GRASP_FLOOR = 0.02  # lowest grasp-point target: the fingertips on the table top
 # reference that leaves out the fixed part (Base 0 / Base 1) puts our grasp point at the object
 # minus that part.
 REF_HAND_XY_OFFSET = (0.02, -0.01)
+
+# Width of every object the tasks grasp (the cubes, the green cup's outside), m.
+GRASPED_WIDTH = 0.05
+
+
+def widen_pads(model: mujoco.MjModel, gap: float) -> mujoco.MjModel:
+    """Moves each finger pad (and its touch site) gap / 2 outward, in place; returns `model`.
+
+    The pads then stand `gap` m apart when the fingers are closed (opening 0) and 0.3 o + gap
+    at opening o, so a 5 cm object is held at a smaller opening. The reference's fingertips do
+    not meet when its fingers are closed (their links stand 4 cm apart at angle 0; where their
+    faces stand is not known). The finger servo pulls toward its target 0 with a force in
+    proportion to the finger's travel, so its gain is raised by the ratio of the travels at a
+    5 cm object (before and after) to keep that object's squeeze at 20 N; the finger travel,
+    the force limit and the observed opening are unchanged.
+
+    Raises:
+      ValueError: unless 0 <= gap <= PAD_GAP_MAX.
+    """
+    if not 0.0 <= gap <= PAD_GAP_MAX:
+        raise ValueError(f"pad_gap must be in [0, {PAD_GAP_MAX}] m, got {gap}")
+    if gap == 0.0:
+        return model
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        model.geom_pos[model.geom(f"pad_{side}").id, 1] += sign * gap / 2
+        model.site_pos[model.site(f"pad_{side}").id, 1] += sign * gap / 2
+    a = model.actuator("gripper").id
+    travel = GRASPED_WIDTH / 2  # each finger's travel at a 5 cm object, pads touching at 0
+    ratio = travel / (travel - gap / 2)
+    model.actuator_gainprm[a, 0] *= ratio
+    model.actuator_biasprm[a, 1] *= ratio
+    return model
 
 
 def ref_height(h: float) -> float:
