@@ -217,7 +217,7 @@ def _main(argv: list[str]) -> int:
                   flush=True)
     if cfg.out:
         doc = {**provenance.stamp("python -m ddpgwb_jax.evaluate " + shlex.join(argv)),
-               "tasks": results}
+               "pad_gap": cfg.pad_gap, "tasks": results}
         Path(cfg.out).write_text(json.dumps(doc, indent=2) + "\n")
         print(f"wrote {cfg.out}")
     if cfg.video:

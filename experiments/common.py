@@ -37,6 +37,7 @@ class Cell:
     controller: str = ""  # base-controller cells: the variant evaluated (no training)
     episode_length: int = 100
     seeds: int = SEEDS
+    pad_gap: float = 0.0  # base-controller cells: the closed pads' distance (training: overrides)
 
     @property
     def folder(self) -> Path:
@@ -60,6 +61,9 @@ TABLE1_METHODS = {
 # time on a GPU against the default preset
 ENSEMBLE = ("preset=wide", "total_steps=1000000", "episode_length=140", "eval_every=4200")
 IMAGE = ("obs=image", "total_steps=400000", "update_ratio=0.5", "agent.buffer_size=100000")
+# The closed finger pads 2 cm apart (`pad_gap`, docs/controllers.md): an estimate of the
+# reference's fingertips, which do not meet when closed; the scenes' default is 0 (touching).
+PAD_GAP = 0.02
 
 
 def table1(tasks) -> list[Cell]:
@@ -88,6 +92,13 @@ def no_target_actor(tasks) -> list[Cell]:
         Cell("no_target_actor", t, "without_target", ("algo=ddpgwb", "agent.target_actor=false")))]
 
 
+def pad_gap(tasks) -> list[Cell]:
+    # beside table1's DDPGwB and base cells (pads touching): the same cells with the gap
+    return [c for t in tasks for c in (
+        Cell("pad_gap", t, "base", controller="default", seeds=1, pad_gap=PAD_GAP),
+        Cell("pad_gap", t, "ddpgwb", ("algo=ddpgwb", f"pad_gap={PAD_GAP}")))]
+
+
 def images(tasks) -> list[Cell]:
     return [Cell("images", t, "ddpgwb_image", IMAGE) for t in tasks]
 
@@ -95,7 +106,7 @@ def images(tasks) -> list[Cell]:
 # learning_curves plots table1's training runs: the same cells, no runs of its own
 EXPERIMENTS: dict[str, Callable] = {"table1": table1, "learning_curves": table1,
                                     "ensemble": ensemble, "no_target_actor": no_target_actor,
-                                    "images": images}
+                                    "images": images, "pad_gap": pad_gap}
 
 
 def _write(path: Path, doc: dict) -> None:
@@ -246,7 +257,7 @@ def _write_base(cell: Cell, res: dict, episodes: int, meta: dict) -> None:
     """A base-controller cell's one result file (evaluation seed 0) from an evaluate() summary."""
     _write(cell.result(0), {
         "experiment": cell.experiment, "task": cell.task, "method": cell.method, "seed": 0,
-        **meta, "wall_s": res["wall_s"],
+        **meta, "wall_s": res["wall_s"], **({"pad_gap": cell.pad_gap} if cell.pad_gap else {}),
         "test": {"test_success": res["success_rate"], "train_success": res["success_rate"],
                  "test_mean_steps": res["mean_steps"],
                  "test_misbehaviour": res["misbehaviour_rate"], "episodes": episodes}})
@@ -257,11 +268,13 @@ def run_base(cell: Cell, episodes: int = 1000) -> None:
     from ddpgwb_jax.evaluate import EvaluateConfig, evaluate_controllers
 
     cfg = EvaluateConfig(task=cell.task, policy=cell.controller, episodes=episodes, seed=0,
-                         episode_length=cell.episode_length, ensemble_length=cell.episode_length)
+                         episode_length=cell.episode_length, ensemble_length=cell.episode_length,
+                         pad_gap=cell.pad_gap)
     res = evaluate_controllers(cell.task, [cell.controller], cfg)[cell.controller]
     command = (f"python -m ddpgwb_jax.evaluate task={cell.task} policy={cell.controller} "
                f"episodes={episodes} seed=0 episode_length={cell.episode_length} "
-               f"ensemble_length={cell.episode_length}")
+               f"ensemble_length={cell.episode_length}"
+               + (f" pad_gap={cell.pad_gap}" if cell.pad_gap else ""))
     from ddpgwb_jax import provenance
 
     _write_base(cell, res, episodes, provenance.stamp(command))
@@ -280,6 +293,9 @@ def import_evaluation(cell: Cell, path: Path, episodes: int = 1000) -> None:
     if res["episodes"] != episodes or res["episode_length"] != cell.episode_length:
         raise ValueError(f"{path}: {res['episodes']} episodes of {res['episode_length']} steps, "
                          f"the cell needs {episodes} of {cell.episode_length}")
+    if doc.get("pad_gap", 0.0) != cell.pad_gap:
+        raise ValueError(f"{path}: pad_gap {doc.get('pad_gap', 0.0)}, the cell needs "
+                         f"{cell.pad_gap}")
     _write_base(cell, res, episodes, {
         "card": doc["card"], "date": doc["date"], "command": doc["command"],
         "git_revision": doc.get("git_revision", "unknown (imported evaluation)")})

@@ -2,8 +2,9 @@
 
   python experiments/plot.py            # reads results/<experiment>/..., writes the outputs below
 
-Writes results/<experiment>/table.md for table1, ensemble, no_target_actor and images (ours,
-mean ± std over the seeds found, next to the paper's numbers; cells without results show "—"),
+Writes results/<experiment>/table.md for table1, ensemble, no_target_actor, images and pad_gap
+(ours, mean ± std over the seeds found, next to the paper's numbers; cells without results show
+"—"),
 results/controllers/table.md (the default controllers' rows of results/base_controllers*.json)
 and results/controllers/all.md (every row), and docs/figures/learning_curves.png and
 docs/figures/ensemble.png.
@@ -148,6 +149,22 @@ def no_target_md() -> str:
          lambda t, d: stat(d, "test_success"))])
 
 
+def pad_gap_md() -> str:
+    gap = f"pads {common.PAD_GAP * 100:g} cm apart"
+    return _task_table(
+        "| task | base, pads touching | DDPGwB, pads touching (train) | "
+        f"base, {gap} | DDPGwB, {gap} (train) |", [
+            (lambda t: load("table1", t, "base"), lambda t, d: stat(d, "test_success")),
+            (lambda t: load("table1", t, "ddpgwb"), _test_and_train),
+            (lambda t: load("pad_gap", t, "base"), lambda t, d: stat(d, "test_success")),
+            (lambda t: load("pad_gap", t, "ddpgwb"), _test_and_train)])
+
+
+def _test_and_train(task: str, docs: list[dict]) -> str:
+    del task
+    return f"{stat(docs, 'test_success')} ({stat(docs, 'train_success')})"
+
+
 def images_md() -> str:
     return _task_table("| task | image DDPGwB test % (ours) | paper |", [
         (lambda t: load("images", t, "ddpgwb_image"), lambda t, d: stat(d, "test_success")),
@@ -280,7 +297,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: results folder not found: {common.RESULTS}", file=sys.stderr)
         return 2
     for name, fn in (("table1", table1_md), ("ensemble", ensemble_md),
-                     ("no_target_actor", no_target_md), ("images", images_md)):
+                     ("no_target_actor", no_target_md), ("images", images_md),
+                     ("pad_gap", pad_gap_md)):
         out = common.RESULTS / name / "table.md"
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(fn())

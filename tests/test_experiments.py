@@ -287,6 +287,29 @@ def test_import_evaluation(tmp_path, monkeypatch):
         common.import_evaluation(cell, path)
     with pytest.raises(ValueError, match="holds no stacking / base0 result"):
         common.import_evaluation(common.Cell("e", "stacking", "b0", controller="base0"), path)
+    # the finger geometry must be the cell's: a pad-gap cell takes only an evaluation made with it
+    gap = common.Cell("pad_gap", "stacking", "base", controller="default", seeds=1,
+                      pad_gap=common.PAD_GAP)
+    path.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="pad_gap 0.0, the cell needs 0.02"):
+        common.import_evaluation(gap, path)
+    path.write_text(json.dumps({**doc, "pad_gap": common.PAD_GAP}))
+    common.import_evaluation(gap, path)
+    assert json.loads(gap.result(0).read_text())["pad_gap"] == common.PAD_GAP
+    with pytest.raises(ValueError, match="pad_gap 0.02, the cell needs 0.0"):
+        common.import_evaluation(cell, path)
+
+
+def test_pad_gap_cells_are_table1s_with_the_gap():
+    from ddpgwb_jax.config import resolve_run
+
+    cells = {c.method: c for c in common.cells_of(["pad_gap"], ["block_cup"])}
+    assert set(cells) == {"base", "ddpgwb"}
+    assert cells["base"].pad_gap == common.PAD_GAP and cells["base"].controller == "default"
+    cfg, _ = resolve_run(["task=block_cup", *cells["ddpgwb"].overrides])
+    plain, _ = resolve_run(["task=block_cup", *common.TABLE1_METHODS["ddpgwb"]])
+    assert cfg.pad_gap == common.PAD_GAP and cfg.__class__(**{
+        **vars(cfg), "pad_gap": 0.0}) == plain
 
 
 def test_git_revision_of_a_tree_without_git_comes_from_the_environment(monkeypatch):
