@@ -189,9 +189,11 @@ def closing_line(cfg: TrainConfig, summary: dict) -> str:
     """The run's test success beside the base controller's and the paper-budget DDPGwB cell's.
 
     Both come from the repository's Table 1 result files (`results/table1/<task>/`), when the
-    checkout has them.
+    checkout has them; for a run with the finger pads apart (`pad_gap`), from the pad-gap
+    experiment's (`results/pad_gap/<task>/`), measured with that geometry.
     """
-    cells = Path(__file__).resolve().parents[1] / "results" / "table1" / cfg.task
+    table = "pad_gap" if cfg.pad_gap else "table1"
+    cells = Path(__file__).resolve().parents[1] / "results" / table / cfg.task
 
     def tested(method: str) -> str | None:
         files = sorted((cells / method).glob("seed*.json"))
@@ -205,7 +207,7 @@ def closing_line(cfg: TrainConfig, summary: dict) -> str:
     line = f"{cfg.algo} on {cfg.task}: {summary['test_success_mean']:.1%} test success after " \
            f"{steps:,} env steps per seed"
     line += f"; its base controller tests at {base}" if base else \
-        "; the base controller's cell is not measured yet (results/table1/)"
+        f"; the base controller's cell is not measured yet (results/{table}/)"
     line += f"; DDPGwB at the paper's budget (200,000 steps) tests at {full}" if full else \
         "; DDPGwB at the paper's budget is not measured yet"
     return line

@@ -176,3 +176,13 @@ def test_the_closing_line_compares_with_the_base_controller():
                         {"test_success_mean": 0.4567, "env_steps_per_seed": 6144})
     assert line.startswith("ddpgwb on stacking: 45.7% test success after 6,144 env steps")
     assert "base controller" in line and "paper's budget" in line
+
+
+def test_the_closing_line_of_a_pad_gap_run_reads_the_pad_gap_cells():
+    from ddpgwb_jax.train import closing_line
+
+    cell = Path(__file__).resolve().parents[1] / "results" / "pad_gap" / "stacking" / "base"
+    gap = json.loads((cell / "seed0.json").read_text())
+    line = closing_line(resolve(["task=stacking", "pad_gap=0.02"]),
+                        {"test_success_mean": 0.9, "env_steps_per_seed": 201000})
+    assert f"its base controller tests at {gap['test']['test_success']:.1%} (1 seed)" in line
