@@ -28,7 +28,7 @@ from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax import tasks as task_registry  # noqa: E402
 from ddpgwb_jax.cli import HELP_WORDS, guarded, parse_overrides  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS as VARIANTS  # noqa: E402
-from ddpgwb_jax.names import PAD_GAP_MAX, POLICY_FILE  # noqa: E402
+from ddpgwb_jax.names import POLICY_FILE, check_pad_gap  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,10 +61,10 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
                              f"{', '.join(VARIANTS)}, all, or a training run's directory")
         if not Path(cfg.policy, POLICY_FILE).is_file():
             raise ValueError(f"{cfg.policy} holds no {POLICY_FILE}: the run has not finished")
-        run_task = json.loads(Path(cfg.policy, "config.json").read_text())["task"]
+        run_cfg = json.loads(Path(cfg.policy, "config.json").read_text())
+        run_task, run_gap = run_cfg["task"], run_cfg.get("pad_gap", 0.0)
         if any(a.startswith("task=") for a in argv) and cfg.task != run_task:
             raise ValueError(f"the run in {cfg.policy} trained on {run_task}, not {cfg.task}")
-        run_gap = json.loads(Path(cfg.policy, "config.json").read_text()).get("pad_gap", 0.0)
         if any(a.startswith("pad_gap=") for a in argv) and cfg.pad_gap != run_gap:
             raise ValueError(f"the run in {cfg.policy} trained with pad_gap={run_gap}, "
                              f"not {cfg.pad_gap}")
@@ -75,8 +75,7 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
         check_path(cfg.video)
         if "all" in (cfg.task, cfg.policy) or cfg.video_episodes < 1:
             raise ValueError("a video needs one task, one policy and video_episodes >= 1")
-    if not 0.0 <= cfg.pad_gap <= PAD_GAP_MAX:
-        raise ValueError(f"pad_gap must be in [0, {PAD_GAP_MAX}] m, got {cfg.pad_gap}")
+    check_pad_gap(cfg.pad_gap)
     if min(cfg.episodes, cfg.episode_length, cfg.ensemble_length) < 1:
         raise ValueError("episodes, episode_length and ensemble_length must be positive")
     if cfg.chunk < 0 or (cfg.chunk and cfg.episodes % cfg.chunk):

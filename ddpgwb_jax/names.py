@@ -9,6 +9,13 @@ CONV_IMPLS = ("xla", "taps", "taps_dk_conv", "pallas", "pallas_dot")
 # the most the closed finger pads may stand apart (pad_gap, m): a 5 cm object is still squeezed
 PAD_GAP_MAX = 0.04
 
+
+def check_pad_gap(gap: float) -> float:
+    """`gap` if it is a valid pad_gap; raises ValueError naming the valid range."""
+    if not 0.0 <= gap <= PAD_GAP_MAX:
+        raise ValueError(f"pad_gap must be in [0, {PAD_GAP_MAX}] m, got {gap}")
+    return gap
+
 POLICY_FILE = "policy.msgpack"  # a finished run's best actors, next to its config.json
 # Written in a run directory whose env or base controllers were passed to `runner.run` instead of
 # built from its config.json: the CLI cannot rebuild them, so it refuses to resume such a run.

@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="a probe: stiff contacts with the table (grasp_probe.rigid_table)")
     p.add_argument("--pad-gap", type=float, default=0.0,
                    help="a probe: the finger pads this far apart (m) when closed "
-                        "(grasp_probe.wider_pads)")
+                        "(iiwa.widen_pads, as pad_gap=)")
     p.add_argument("--out", default=str(ROOT / "results" / "base_controllers.json"))
     args = p.parse_args(argv)
     if min(args.ls_iterations, args.iterations) < 0 or not 0 <= args.pad_gap <= PAD_GAP_MAX:

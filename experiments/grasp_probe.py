@@ -40,7 +40,7 @@ cup's collision walls T mm thick, grown outward from their inner faces), `--arm-
 arm servos' torque limits times F), `--iterations N`, `--ls-iterations L` and `--tolerance T`
 (the constraint solver's; `--iterations` alone raises the line search's to N too) and
 `--rigid-table` (stiff contacts with the table, `rigid_table`) and `--pad-gap G` (the pads G m
-apart at opening 0, `wider_pads`) change the loaded scene for
+apart at opening 0, `iiwa.widen_pads`, as `pad_gap=` does) change the loaded scene for
 the run, to show what a different grip or contact model
 does; the defaults leave the scene as committed. `--open-to O` makes the controller's open law
 steer to opening O instead of its 0.2 (a faster release, and for `base0` / `base1` a wider
@@ -91,7 +91,8 @@ FELL = 0.01  # m: object 0 this much lower 3 steps after the hold was lost: it f
 def _thick_walls(scene: str, config, wall: float) -> mujoco.MjModel:
     """The scene with the blue cup's collision walls `wall` m thick, grown outward.
 
-    Their inner faces stay where the scene has them; compiled with the config's timestep.
+    Their inner faces stay where the scene has them; compiled with the config's timestep and
+    pad gap.
     """
     spec = mujoco.MjSpec.from_file(str(iiwa.SCENES_DIR / scene))
     h = wall / 2
@@ -107,7 +108,7 @@ def _thick_walls(scene: str, config, wall: float) -> mujoco.MjModel:
         g.size, g.pos = size, pos
     m = spec.compile()
     m.opt.timestep = config.sim_dt
-    return m
+    return iiwa.widen_pads(m, config.pad_gap)
 
 
 # A stiffer table for `--rigid-table`: its contacts' softness, made to dominate the mix with the
@@ -130,14 +131,6 @@ def rigid_table(m: mujoco.MjModel) -> mujoco.MjModel:
     return m
 
 
-def wider_pads(m: mujoco.MjModel, gap: float) -> mujoco.MjModel:
-    """The pads `gap` m apart when closed, the squeeze on a 5 cm object kept: `iiwa.widen_pads`.
-
-    The same as the `pad_gap` setting of the env and the training config.
-    """
-    return iiwa.widen_pads(m, gap)
-
-
 def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float = 0.0,
                     arm_force: float = 0.0, iterations: int = 0, tolerance: float = 0.0,
                     ls_iterations: int = 0, stiff_table: bool = False, pad_gap: float = 0.0):
@@ -154,7 +147,7 @@ def _patched_loader(grip_force: float, cone: str, impratio: float, wall: float =
         if stiff_table:
             rigid_table(m)
         if pad_gap:
-            wider_pads(m, pad_gap)
+            iiwa.widen_pads(m, pad_gap)
         if tolerance:  # the solver stops early once its improvement or gradient is below this
             m.opt.tolerance = tolerance
         if arm_force:  # the arm's joint servos' torque limits, scaled

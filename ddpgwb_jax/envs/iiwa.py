@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from ddpgwb_jax._mjx import mjx
-from ddpgwb_jax.names import PAD_GAP_MAX
+from ddpgwb_jax.names import check_pad_gap
 
 ASSETS_DIR = Path(__file__).resolve().parents[2] / "assets"
 SCENES_DIR = ASSETS_DIR / "scenes"
@@ -66,11 +66,9 @@ def widen_pads(model: mujoco.MjModel, gap: float) -> mujoco.MjModel:
     the force limit and the observed opening are unchanged.
 
     Raises:
-      ValueError: unless 0 <= gap <= PAD_GAP_MAX.
+      ValueError: unless 0 <= gap <= names.PAD_GAP_MAX.
     """
-    if not 0.0 <= gap <= PAD_GAP_MAX:
-        raise ValueError(f"pad_gap must be in [0, {PAD_GAP_MAX}] m, got {gap}")
-    if gap == 0.0:
+    if check_pad_gap(gap) == 0.0:
         return model
     for side, sign in (("left", 1.0), ("right", -1.0)):
         model.geom_pos[model.geom(f"pad_{side}").id, 1] += sign * gap / 2
