@@ -37,16 +37,17 @@ from ddpgwb_jax.controllers import controller_law, controller_params  # noqa: E4
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
 from ddpgwb_jax.evaluation import evaluate, summarize  # noqa: E402
+from ddpgwb_jax.names import check_pad_gap  # noqa: E402
 
 
-def make_rollout(task: str, max_length: int, episodes: int, law):
+def make_rollout(task: str, max_length: int, episodes: int, law, pad_gap: float = 0.0):
     """A jitted rollout of a controller law under one perturbation.
 
     Returns:
       (key, p, open_only, step_limit, offset, sigma, params) -> EvalMetrics of `episodes`
       episodes of the controller `law` with numbers `params`.
     """
-    env = make_env(task, EnvConfig(episode_length=max_length))
+    env = make_env(task, EnvConfig(episode_length=max_length, pad_gap=pad_gap))
 
     def rollout(key, p, open_only, step_limit, offset, sigma, params):
         def policy(obs):
@@ -97,9 +98,12 @@ def main() -> int:
                    help="';'-separated controller variants (key=number,...) for the noise rows")
     p.add_argument("--controller", default="default",
                    help="the controller whose numbers every row starts from")
+    p.add_argument("--pad-gap", type=float, default=0.0, metavar="M",
+                   help="the closed finger pads' distance (the env's pad_gap; default 0, touching)")
     p.add_argument("--out", default="")
     args = p.parse_args()
     try:
+        check_pad_gap(args.pad_gap)
         default = controller_params(args.task, args.controller)
         variants = [parse_variant(v, default) for v in args.variants.split(";") if v]
     except ValueError as e:
@@ -108,7 +112,8 @@ def main() -> int:
     lengths = [int(x) for x in args.lengths.split(",")]
     offsets = [float(x) for x in args.offsets.split(",")] if args.offsets else []
     sigmas = [float(x) for x in args.noise.split(",")] if args.noise else []
-    rollout = make_rollout(args.task, max(lengths), args.episodes, controller_law(default))
+    rollout = make_rollout(args.task, max(lengths), args.episodes, controller_law(default),
+                           args.pad_gap)
     rows = []
     print("| perturbation | p, r or sigma | step limit | success | mean steps (successes) "
           "| misbehaviour |")
@@ -149,7 +154,7 @@ def main() -> int:
             for sigma in [0.0, *sigmas]:
                 row("gaussian noise", length, sigma=sigma, variant=variant)
     doc = {**provenance.stamp(), "task": args.task, "controller": args.controller,
-           "episodes": args.episodes,
+           "episodes": args.episodes, "pad_gap": args.pad_gap,
            "rows": rows}
     suffix = "" if args.controller == "default" else f"_{args.controller}"
     out = (Path(args.out) if args.out

@@ -347,17 +347,21 @@ def test_controller_variants_parse_and_trace_like_the_fixed_controller():
     assert jnp.array_equal(traced, fixed)
 
 
-def test_robustness_probe_refuses_an_unknown_controller(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("args, message", [
+    (["--controller", "base7"],
+     "unknown controller 'base7'; valid controllers: default, base0, base1"),
+    (["--pad-gap", "0.05"], "pad_gap must be in [0, 0.04] m, got 0.05"),
+])
+def test_robustness_probe_refuses_bad_input(tmp_path, monkeypatch, capsys, args, message):
     import base_robustness
 
     out = tmp_path / "rows.json"
-    monkeypatch.setattr(sys, "argv", ["base_robustness.py", "--task", "cup_cup", "--controller",
-                                      "base7", "--out", str(out)])
+    monkeypatch.setattr(sys, "argv", ["base_robustness.py", "--task", "cup_cup", *args,
+                                      "--out", str(out)])
     with pytest.raises(SystemExit) as exit_info:
         base_robustness.main()
     assert exit_info.value.code == 2
-    assert "unknown controller 'base7'; valid controllers: default, base0, base1" in (
-        capsys.readouterr().err)
+    assert message in capsys.readouterr().err
     assert not out.exists()
 
 
