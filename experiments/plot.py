@@ -122,10 +122,14 @@ def ensemble_md() -> str:
     for m, (title, steps, succ, mis) in PAPER_ENSEMBLE.items():
         docs = load("ensemble", "cup_cup", m)
         seen |= cards(docs)
-        lines.append(f"| {title} | {stat(docs, 'test_mean_steps', 1.0)} / {steps} | "
+        # steps of the successful episodes: a seed without any has none to average
+        succeeded = [d for d in docs if d["test"]["test_success"] > 0]
+        ours = stat(succeeded, "test_mean_steps", 1.0) if succeeded or not docs else "-"
+        lines.append(f"| {title} | {ours} / {steps} | "
                      f"{stat(docs, 'test_success')} / {succ} | "
                      f"{stat(docs, 'test_misbehaviour')} / {mis} |")
-    return _with_cards(lines, seen)
+    return _with_cards(lines, seen,
+                       "Avg steps: of the successful episodes (- where none succeeded).")
 
 
 def _task_table(header: str, columns) -> str:
@@ -207,9 +211,10 @@ def controllers_md(only_default: bool) -> str:
     return "\n".join(lines) + "\n\n" + "\n".join(notes) + "\n"
 
 
-def _with_cards(lines: list[str], seen: set[str]) -> str:
+def _with_cards(lines: list[str], seen: set[str], extra: str = "") -> str:
     note = ("Runs: " + "; ".join(sorted(seen)) + ".") if seen else "No results yet."
-    return "\n".join(lines) + "\n\n" + note + " Mean ± std over seeds (count in brackets).\n"
+    return ("\n".join(lines) + "\n\n" + note + (f" {extra}" if extra else "")
+            + " Mean ± std over seeds (count in brackets).\n")
 
 
 def curves(docs: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
