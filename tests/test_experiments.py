@@ -201,6 +201,24 @@ def test_table_cells_mark_a_trained_cell_with_one_seed_as_partial():
     assert plot.stat([], "test_success") == "—"
 
 
+def test_ensemble_table_averages_steps_over_successes_only(tmp_path, monkeypatch):
+    monkeypatch.setattr(common, "RESULTS", tmp_path)
+    cells = {"base_base0": [0.0], "base_base1": [0.002], "ddpgwb_base01": [0.5, 0.0, 0.7]}
+    for method, successes in cells.items():
+        for seed, success in enumerate(successes):
+            path = tmp_path / "ensemble" / "cup_cup" / method / f"seed{seed}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            steps = 100.0 + 10 * seed if success else 0.0  # the runner's 0 where none succeeded
+            path.write_text(json.dumps({"card": "cpu", "date": "2026-12-24", "test": {
+                "test_success": success, "test_mean_steps": steps, "test_misbehaviour": 0.5}}))
+    rows = {ln.split(" | ")[0][2:]: ln.split(" | ")[1] for ln in
+            plot.ensemble_md().splitlines() if ln.startswith("| ") and "/" in ln}
+    assert rows["Base 0"] == "- / 93.4"  # no success: no steps to average, not 0
+    assert rows["Base 1"] == "100.00 / 120.2"
+    assert rows["DDPGwB (Base 0 & 1)"] == "110.00 ± 10.00 (2) / 88.3"  # seed 1 left out
+    assert rows["DDPGwB (Base 0)"] == "— / 70.7"  # not run
+
+
 def test_device_time_counts_each_run_once_per_card(tmp_path, monkeypatch):
     monkeypatch.setattr(common, "RESULTS", tmp_path)
     docs = {"stacking/ddpgwb/seed0.json": ("H200", 250.0, "runs/s0x2"),
