@@ -65,7 +65,8 @@ class AgentConfig:
     # obs=image: how the CNN's convolutions are computed, the same function either way: xla
     # (XLA's convolution), taps (shifted slices times kernel rows, fused by XLA), taps_dk_conv
     # (taps, with XLA's convolution for the kernel gradient), pallas / pallas_dot (Pallas
-    # kernels on the CUDA cores / as matrix products on the tensor cores)
+    # kernels on the CUDA cores / as matrix products on the tensor cores), s2d / s2d4 (XLA's
+    # convolution of 2x2 / 4x4 pixel blocks as channels: a 2x2 kernel, 4x / 16x the channels)
     conv_impl: str = "xla"
     # compute dtype of the state actor's and the critic's hidden layers (float32 or bfloat16;
     # parameters, output layers and losses stay float32)

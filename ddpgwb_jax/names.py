@@ -5,7 +5,7 @@ from ddpgwb_jax.tasks import TASKS as _TASKS
 TASK_NAMES = tuple(_TASKS)  # the tasks registered in `ddpgwb_jax.tasks` at import
 CONTROLLER_VARIANTS = ("default", "base0", "base1", "precise")
 # how the image actor computes its convolutions (agent.conv_impl)
-CONV_IMPLS = ("xla", "taps", "taps_dk_conv", "pallas", "pallas_dot")
+CONV_IMPLS = ("xla", "taps", "taps_dk_conv", "pallas", "pallas_dot", "s2d", "s2d4")
 # the most the closed finger pads may stand apart (pad_gap, m): a 5 cm object is still squeezed
 PAD_GAP_MAX = 0.04
 

@@ -240,6 +240,52 @@ def test_the_taps_convolution_is_the_xla_one_in_values_and_gradients():
         np.testing.assert_allclose(a, b, atol=1e-4 * float(jnp.abs(b).max()) + 1e-9)
 
 
+@pytest.mark.parametrize("conv_impl", ["s2d", "s2d4"])
+def test_the_space_to_depth_cnn_is_the_xla_one_in_values_and_gradients(conv_impl):
+    """agent.conv_impl=s2d / s2d4: the 2x2 convolution of 2x2 (4x4) pixel blocks, with the
+    3x3 kernel spread over the blocks, is the same CNN: same parameters, keypoints, gradients;
+    with odd sizes too (the buffer padded, the padding left out of the softmax)."""
+    from ddpgwb_jax.agent.networks import (ImageActor, _conv, block_kernel, cnn_keypoints,
+                                           space_to_depth)
+
+    r = {"s2d": 2, "s2d4": 4}[conv_impl]
+    kernel = jax.random.normal(jax.random.key(0), (3, 3, 3, 4))
+    x = jax.random.normal(jax.random.key(1), (2, 4 * r, 4 * r, 3))
+    y = _conv(space_to_depth(x, r), block_kernel(kernel, r))  # [2, 3, 3, r r 4]
+    back = y.reshape(2, 3, 3, r, r, 4).swapaxes(2, 3).reshape(2, 3 * r, 3 * r, 4)
+    ref = _conv(x, kernel)  # [2, 4 r - 2, 4 r - 2, 4]: the blocks' 3 r pixels come first
+    np.testing.assert_allclose(back, ref[:, : 3 * r, : 3 * r], atol=1e-5)
+
+    class Keypoints(flax.linen.Module):
+        impl: str
+
+        @flax.linen.compact
+        def __call__(self, frames):
+            return cnn_keypoints(frames, 3, "float32", self.impl)
+
+    for h, w in ((16, 16), (13, 18)):
+        frames = jax.random.randint(jax.random.key(h), (3, h, w, 3), 0, 256).astype(jnp.uint8)
+        xla, ours = Keypoints("xla"), Keypoints(conv_impl)
+        params = xla.init(jax.random.key(7), frames)
+        assert jax.tree.structure(ours.init(jax.random.key(7), frames)) == \
+            jax.tree.structure(params)
+        np.testing.assert_allclose(ours.apply(params, frames), xla.apply(params, frames),
+                                   atol=1e-5)
+        ga = jax.grad(lambda p, m=xla: (jnp.sin(3 * m.apply(p, frames)) ** 2).sum())(params)
+        gb = jax.grad(lambda p, m=ours: (jnp.sin(3 * m.apply(p, frames)) ** 2).sum())(params)
+        for a, b in zip(jax.tree.leaves(gb), jax.tree.leaves(ga), strict=True):
+            assert float(jnp.abs(b).max()) > 0
+            np.testing.assert_allclose(a, b, atol=1e-3 * float(jnp.abs(b).max()))  # float32 sums
+
+    # the whole actor, per-seed parameters vmapped (the looped convolution): same actions
+    frames = jax.random.randint(jax.random.key(4), (2, 2, 16, 16, 3), 0, 256).astype(jnp.uint8)
+    obs = jax.random.normal(jax.random.key(5), (2, 20))
+    xla, ours = ImageActor(hidden=(16, 16)), ImageActor(hidden=(16, 16), conv_impl=conv_impl)
+    params = jax.vmap(lambda k: xla.init(k, frames, obs))(jax.random.split(jax.random.key(6), 2))
+    np.testing.assert_allclose(jax.vmap(lambda p: ours.apply(p, frames, obs))(params),
+                               jax.vmap(lambda p: xla.apply(p, frames, obs))(params), atol=1e-5)
+
+
 def test_a_seed_vmapped_image_training_period_has_no_grouped_convolution():
     from ddpgwb_jax.agent.networks import _conv
     from ddpgwb_jax.training import seed_keys

@@ -9,12 +9,15 @@ from collections.abc import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 from ddpgwb_jax.agent import pallas_conv
 from ddpgwb_jax.obs_layout import PROPRIO
 
 _NHWC = ("NHWC", "HWIO", "NHWC")
+# agent.conv_impl values that compute the CNN on space-to-depth buffers, and their block size
+S2D_BLOCK = {"s2d": 2, "s2d4": 4}
 
 
 def _conv(x: jax.Array, kernel: jax.Array) -> jax.Array:
@@ -156,6 +159,80 @@ class Conv(nn.Module):
         return y + bias.astype(dtype)
 
 
+def space_to_depth(x: jax.Array, r: int) -> jax.Array:
+    """[..., H, W, C] -> [..., H / r, W / r, r * r * C]: each r x r block of pixels as channels.
+
+    Channel (sy * r + sx) * C + c of block (I, J) holds x[r I + sy, r J + sx, c].
+    """
+    *lead, h, w, c = x.shape
+    x = x.reshape(*lead, h // r, r, w // r, r, c)
+    return jnp.swapaxes(x, -4, -3).reshape(*lead, h // r, w // r, r * r * c)
+
+
+def block_kernel(kernel: jax.Array, r: int) -> jax.Array:
+    """A 3x3 kernel [3, 3, C, F] as the 2x2 kernel [2, 2, r r C, r r F] of its blocks (r >= 2).
+
+    A stride-1 VALID 3x3 convolution of an image equals the 2x2 VALID convolution of its
+    `space_to_depth(., r)` with this kernel, in `space_to_depth` layout: output sub-pixel
+    (sy, sx) of block (I, J) reads input pixel r (I + bY) + ty for tap dy = r bY + ty - sy,
+    where that tap exists (0 <= dy <= 2; zero elsewhere).
+    """
+    kh, kw, c_in, c_out = kernel.shape
+    assert (kh, kw) == (3, 3) and r >= 2, (kernel.shape, r)
+    b, t, s, d = np.meshgrid(range(2), range(r), range(r), range(3), indexing="ij")
+    select = jnp.asarray(r * b + t - s == d, kernel.dtype)  # [bY, ty, sy, dy]
+    blocks = jnp.einsum("aiyd,bjxe,decf->abijcyxf", select, select, kernel)
+    return blocks.reshape(2, 2, r * r * c_in, r * r * c_out)
+
+
+def s2d_blocks(size: int, r: int, layers: int = 3) -> int:
+    """Blocks per side of the space-to-depth buffer: enough that each of `layers` 2x2 block
+    convolutions (one block fewer each) still holds its layer's valid pixels (2 fewer each)."""
+    return max(-(-(size - 2 * k) // r) + k for k in range(layers + 1))
+
+
+class BlockConv(nn.Module):
+    """`Conv`'s parameters (a 3x3 kernel and its bias), computed on `space_to_depth(., r)`
+    buffers as a 2x2 convolution of `block_kernel`: r r times as many channels (r r C in and
+    r r F out), which the convolution library runs on the tensor cores where C = F = 8 does not.
+    """
+
+    features: int
+    r: int
+    dtype: str = "float32"
+    input_grad: bool = True
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        """x [N, B, B', r r C] -> [N, B - 1, B' - 1, r r features]."""
+        c_in = x.shape[-1] // (self.r * self.r)
+        kernel = self.param("kernel", nn.linear.default_kernel_init,
+                            (3, 3, c_in, self.features), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+        dtype = jnp.dtype(self.dtype)
+        y = conv3x3(x, block_kernel(kernel, self.r).astype(dtype), self.input_grad)
+        return y + jnp.tile(bias, self.r * self.r).astype(dtype)
+
+
+def spatial_softmax_s2d(features: jax.Array, r: int, valid: tuple[int, int]) -> jax.Array:
+    """`spatial_softmax` of the valid top-left `valid` = (h, w) pixels of a `space_to_depth`
+    buffer features [..., B, B', r r C] (no transpose back: the pixels' order does not matter).
+    """
+    *lead, hb, wb, rrc = features.shape
+    c, (h, w) = rrc // (r * r), valid
+    flat = features.reshape(*lead, hb * wb * r * r, c)  # pixels in (I, J, sy, sx) order
+    blk_y, blk_x, sub_y, sub_x = np.meshgrid(range(hb), range(wb), range(r), range(r),
+                                             indexing="ij")
+    rows, cols = (r * blk_y + sub_y).reshape(-1), (r * blk_x + sub_x).reshape(-1)
+    inside = (rows < h) & (cols < w)
+    attention = jax.nn.softmax(jnp.where(inside[:, None], flat, -jnp.inf), axis=-2)
+    xs = np.where(inside, -1.0 + 2.0 * cols / max(w - 1, 1), 0.0).astype(np.float32)
+    ys = np.where(inside, -1.0 + 2.0 * rows / max(h - 1, 1), 0.0).astype(np.float32)
+    x = jnp.einsum("...pc,p->...c", attention, xs)
+    y = jnp.einsum("...pc,p->...c", attention, ys)
+    return jnp.concatenate([x, y], axis=-1)
+
+
 class Actor(nn.Module):
     """mu(s): obs [..., obs_dim] -> action [..., act_dim] in (-1, 1).
 
@@ -267,6 +344,14 @@ def cnn_keypoints(frames: jax.Array, channels: int, dtype: str, conv_impl: str) 
                            impl=impl, name=f"Conv_{i}")(x, valid)
             valid = (valid[0] - 2, valid[1] - 2)
         return spatial_softmax_nchw(x.astype(jnp.float32), valid)
+    if conv_impl in S2D_BLOCK:
+        r, (h, w) = S2D_BLOCK[conv_impl], frames.shape[-3:-1]
+        hb, wb = s2d_blocks(h, r), s2d_blocks(w, r)
+        x = jnp.pad(frames, [(0, 0), (0, hb * r - h), (0, wb * r - w), (0, 0)])
+        x = space_to_depth(x.astype(dtype) / jnp.asarray(255, dtype), r)
+        for i in range(3):
+            x = nn.relu(BlockConv(channels, r, dtype, input_grad=i > 0, name=f"Conv_{i}")(x))
+        return spatial_softmax_s2d(x.astype(jnp.float32), r, (h - 6, w - 6))
     x = frames.astype(dtype) / jnp.asarray(255, dtype)
     for i in range(3):
         x = nn.relu(Conv(channels, dtype, input_grad=i > 0, impl=conv_impl, name=f"Conv_{i}")(x))
