@@ -245,8 +245,13 @@ def test_the_space_to_depth_cnn_is_the_xla_one_in_values_and_gradients(conv_impl
     """agent.conv_impl=s2d / s2d4: the 2x2 convolution of 2x2 (4x4) pixel blocks, with the
     3x3 kernel spread over the blocks, is the same CNN: same parameters, keypoints, gradients;
     with odd sizes too (the buffer padded, the padding left out of the softmax)."""
-    from ddpgwb_jax.agent.networks import (ImageActor, _conv, block_kernel, cnn_keypoints,
-                                           space_to_depth)
+    from ddpgwb_jax.agent.networks import (
+        ImageActor,
+        _conv,
+        block_kernel,
+        cnn_keypoints,
+        space_to_depth,
+    )
 
     r = {"s2d": 2, "s2d4": 4}[conv_impl]
     kernel = jax.random.normal(jax.random.key(0), (3, 3, 3, 4))
@@ -271,8 +276,8 @@ def test_the_space_to_depth_cnn_is_the_xla_one_in_values_and_gradients(conv_impl
             jax.tree.structure(params)
         np.testing.assert_allclose(ours.apply(params, frames), xla.apply(params, frames),
                                    atol=1e-5)
-        ga = jax.grad(lambda p, m=xla: (jnp.sin(3 * m.apply(p, frames)) ** 2).sum())(params)
-        gb = jax.grad(lambda p, m=ours: (jnp.sin(3 * m.apply(p, frames)) ** 2).sum())(params)
+        ga = jax.grad(lambda p, m=xla, f=frames: (jnp.sin(3 * m.apply(p, f)) ** 2).sum())(params)
+        gb = jax.grad(lambda p, m=ours, f=frames: (jnp.sin(3 * m.apply(p, f)) ** 2).sum())(params)
         for a, b in zip(jax.tree.leaves(gb), jax.tree.leaves(ga), strict=True):
             assert float(jnp.abs(b).max()) > 0
             np.testing.assert_allclose(a, b, atol=1e-3 * float(jnp.abs(b).max()))  # float32 sums

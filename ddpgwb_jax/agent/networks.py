@@ -186,15 +186,19 @@ def block_kernel(kernel: jax.Array, r: int) -> jax.Array:
 
 
 def s2d_blocks(size: int, r: int, layers: int = 3) -> int:
-    """Blocks per side of the space-to-depth buffer: enough that each of `layers` 2x2 block
-    convolutions (one block fewer each) still holds its layer's valid pixels (2 fewer each)."""
+    """Blocks per side of the space-to-depth buffer of a `size`-pixel side.
+
+    Enough that each of `layers` 2x2 block convolutions (one block fewer each) still holds its
+    layer's valid pixels (2 fewer each).
+    """
     return max(-(-(size - 2 * k) // r) + k for k in range(layers + 1))
 
 
 class BlockConv(nn.Module):
-    """`Conv`'s parameters (a 3x3 kernel and its bias), computed on `space_to_depth(., r)`
-    buffers as a 2x2 convolution of `block_kernel`: r r times as many channels (r r C in and
-    r r F out), which the convolution library runs on the tensor cores where C = F = 8 does not.
+    """`Conv`'s parameters (a 3x3 kernel and its bias), computed on `space_to_depth` buffers.
+
+    A 2x2 convolution of `block_kernel`: r r times as many channels (r r C in, r r F out), a
+    shape the convolution library maps onto the tensor cores better than C = F = 8.
     """
 
     features: int
@@ -215,8 +219,10 @@ class BlockConv(nn.Module):
 
 
 def spatial_softmax_s2d(features: jax.Array, r: int, valid: tuple[int, int]) -> jax.Array:
-    """`spatial_softmax` of the valid top-left `valid` = (h, w) pixels of a `space_to_depth`
-    buffer features [..., B, B', r r C] (no transpose back: the pixels' order does not matter).
+    """`spatial_softmax` of the valid top-left `valid` = (h, w) pixels of an s2d buffer.
+
+    features [..., B, B', r r C] in `space_to_depth` layout; no transpose back to pixels (the
+    softmax and the expected coordinates do not depend on the pixels' order).
     """
     *lead, hb, wb, rrc = features.shape
     c, (h, w) = rrc // (r * r), valid
