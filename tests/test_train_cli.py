@@ -106,7 +106,8 @@ def test_derived_sizes_follow_the_paper_schedule():
         (["obs=image", "agent.image_dtype=float16"],
          "unknown agent.image_dtype 'float16'; valid: float32, bfloat16"),
         (["obs=image", "agent.conv_impl=cudnn"],
-         "unknown agent.conv_impl 'cudnn'; valid: xla, taps, taps_dk_conv, pallas, pallas_dot, s2d, s2d4"),
+         "unknown agent.conv_impl 'cudnn'; valid: xla, taps, taps_dk_conv, pallas, pallas_dot, "
+         "s2d, s2d4"),
     ],
 )
 def test_bad_arguments_name_the_valid_choices(argv, message):
