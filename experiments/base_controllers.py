@@ -41,7 +41,7 @@ from ddpgwb_jax.controllers import controller_law, controller_params  # noqa: E4
 from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
 from ddpgwb_jax.evaluation import chunk_size  # noqa: E402
-from ddpgwb_jax.names import CONTROLLER_VARIANTS, PAD_GAP_MAX, TASK_NAMES  # noqa: E402
+from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES, check_pad_gap  # noqa: E402
 from ddpgwb_jax.obs_layout import FORCE, OBJ0_POS, OBJ1_POS  # noqa: E402
 
 REASONS = ("tipped", "never_grasped", "time_out", "misplaced", "dropped")
@@ -183,8 +183,12 @@ def main(argv: list[str] | None = None) -> int:
                         "(iiwa.widen_pads, as pad_gap=)")
     p.add_argument("--out", default=str(ROOT / "results" / "base_controllers.json"))
     args = p.parse_args(argv)
-    if min(args.ls_iterations, args.iterations) < 0 or not 0 <= args.pad_gap <= PAD_GAP_MAX:
-        p.error(f"--ls-iterations and --iterations must be >= 0, --pad-gap in [0, {PAD_GAP_MAX}] m")
+    if min(args.ls_iterations, args.iterations) < 0:
+        p.error("--ls-iterations and --iterations must be >= 0")
+    try:
+        check_pad_gap(args.pad_gap)
+    except ValueError as e:
+        p.error(f"--pad-gap: {e}")
     probe = bool(args.ls_iterations or args.iterations or args.rigid_table or args.pad_gap)
     if probe and Path(args.out).resolve().parent == ROOT / "results":
         # plot.py reads every results/base_controllers*.json as a profile of the scenes

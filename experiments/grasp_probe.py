@@ -73,7 +73,7 @@ from ddpgwb_jax.controllers import controller_law, controller_params  # noqa: E4
 from ddpgwb_jax.envs import core, iiwa, make_env  # noqa: E402
 from ddpgwb_jax.envs.core import EnvConfig  # noqa: E402
 from ddpgwb_jax.episode import run_episode  # noqa: E402
-from ddpgwb_jax.names import CONTROLLER_VARIANTS, PAD_GAP_MAX, TASK_NAMES  # noqa: E402
+from ddpgwb_jax.names import CONTROLLER_VARIANTS, TASK_NAMES, check_pad_gap  # noqa: E402
 from ddpgwb_jax.obs_layout import EE_POS, FORCE, OBJ0_POS, OBJ1_POS, OPENING  # noqa: E402
 
 HORIZON = 100
@@ -439,11 +439,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1 or min(args.noise, args.grip_force, args.impratio, args.sim_dt,
                                 args.wall_mm, args.arm_force, args.iterations,
                                 args.tolerance, args.ls_iterations) < 0 \
-            or not 0 <= args.pad_gap <= PAD_GAP_MAX \
             or not 0 <= args.open_to <= 0.4:
         p.error("--episodes must be positive; --noise, --grip-force, --impratio, --sim-dt, "
                 "--wall-mm, --arm-force, --iterations, --ls-iterations, --tolerance >= 0; "
-                f"--open-to in [0, 0.4]; --pad-gap in [0, {PAD_GAP_MAX}] m")
+                "--open-to in [0, 0.4]")
+    try:
+        check_pad_gap(args.pad_gap)
+    except ValueError as e:
+        p.error(f"--pad-gap: {e}")
     if args.open_to and args.controller == "precise":
         p.error("--open-to changes the reference law's opening: default, base0 or base1")
     if args.wall_mm and args.task == "stacking":
