@@ -108,11 +108,16 @@ def _f(v, spec: str) -> str:
     return "-" if v is None else format(v, spec)
 
 
-def parts(num_seeds: int, dtype: str, size: int, reps: int, impl: str = "xla",
-          cost_only: bool = False) -> list[dict]:
-    """The rows of one dtype and convolution: every part's time per seed-repetition, its cost.
+PARTS = ("update", "actor_forward", "actor_forward_backward", "cnn_forward",
+         "cnn_forward_backward", "base_actions")
 
-    `cost_only`: XLA's counts alone, no timing (the rows' times and rates are None).
+
+def parts(num_seeds: int, dtype: str, size: int, reps: int, impl: str = "xla",
+          cost_only: bool = False, only: tuple[str, ...] = PARTS) -> list[dict]:
+    """The rows of one dtype and convolution: each part's time per seed-repetition, its cost.
+
+    `cost_only`: XLA's counts alone, no timing (the rows' times and rates are None). `only`:
+    the parts to measure (PARTS).
     """
     cfg = resolve(["obs=image", f"image_size={size}", f"agent.image_dtype={dtype}",
                    f"agent.conv_impl={impl}"])
@@ -197,6 +202,8 @@ def parts(num_seeds: int, dtype: str, size: int, reps: int, impl: str = "xla",
                        ("cnn_forward", cnn_forward),
                        ("cnn_forward_backward", cnn_forward_backward),
                        ("base_actions", base_actions)):
+        if name not in only:
+            continue
         seconds, compile_s = (None, None) if cost_only else time_compiled(repeat(step), (state,))
         # XLA counts a loop's body once (the repetitions' scan, and the loop over seeds that
         # keeps vmapped convolutions fast), so the cost is that of one step of one seed
@@ -224,6 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--dtypes", default="float32,bfloat16")
     p.add_argument("--conv-impls", default="xla,taps", help="agent.conv_impl values to time")
+    p.add_argument("--parts", default=",".join(PARTS), help="the parts to time (default all)")
     p.add_argument("--size", type=int, default=128, help="image height and width")
     p.add_argument("--reps", type=int, default=20, help="repetitions of each part per timing")
     p.add_argument("--cost-only", action="store_true",
@@ -240,6 +248,10 @@ def main(argv: list[str] | None = None) -> int:
     bad = [i for i in impls if i not in CONV_IMPLS]
     if bad:
         p.error(f"unknown conv impl {bad[0]!r}; valid: {', '.join(CONV_IMPLS)}")
+    only = tuple(args.parts.split(","))
+    bad = [q for q in only if q not in PARTS]
+    if bad:
+        p.error(f"unknown part {bad[0]!r}; valid: {', '.join(PARTS)}")
     name = card()
     print(f"{name}: {args.seeds} seeds, batch 256, 2 views of {args.size}x{args.size}")
     print("| part | dtype | conv | ms per seed | GFLOP per seed | MB per seed | TFLOP/s | TB/s |")
@@ -251,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     for i in impls:
         for d in dtypes:
             try:
-                rows.extend(parts(args.seeds, d, args.size, args.reps, i, args.cost_only))
+                rows.extend(parts(args.seeds, d, args.size, args.reps, i, args.cost_only, only))
             except Exception as e:  # noqa: BLE001  (a kernel the card's compiler refuses)
                 failed += 1
                 message = f"{type(e).__name__}: {e}".splitlines()[0][:300]
