@@ -246,6 +246,7 @@ def test_the_space_to_depth_cnn_is_the_xla_one_in_values_and_gradients(conv_impl
     3x3 kernel spread over the blocks, is the same CNN: same parameters, keypoints, gradients;
     with odd sizes too (the buffer padded, the padding left out of the softmax)."""
     from ddpgwb_jax.agent.networks import (
+        S2D_BLOCK,
         ImageActor,
         _conv,
         block_kernel,
@@ -253,7 +254,7 @@ def test_the_space_to_depth_cnn_is_the_xla_one_in_values_and_gradients(conv_impl
         space_to_depth,
     )
 
-    r = {"s2d": 2, "s2d4": 4}[conv_impl]
+    r = S2D_BLOCK[conv_impl]
     kernel = jax.random.normal(jax.random.key(0), (3, 3, 3, 4))
     x = jax.random.normal(jax.random.key(1), (2, 4 * r, 4 * r, 3))
     y = _conv(space_to_depth(x, r), block_kernel(kernel, r))  # [2, 3, 3, r r 4]

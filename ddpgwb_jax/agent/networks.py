@@ -218,27 +218,6 @@ class BlockConv(nn.Module):
         return y + jnp.tile(bias, self.r * self.r).astype(dtype)
 
 
-def spatial_softmax_s2d(features: jax.Array, r: int, valid: tuple[int, int]) -> jax.Array:
-    """`spatial_softmax` of the valid top-left `valid` = (h, w) pixels of an s2d buffer.
-
-    features [..., B, B', r r C] in `space_to_depth` layout; no transpose back to pixels (the
-    softmax and the expected coordinates do not depend on the pixels' order).
-    """
-    *lead, hb, wb, rrc = features.shape
-    c, (h, w) = rrc // (r * r), valid
-    flat = features.reshape(*lead, hb * wb * r * r, c)  # pixels in (I, J, sy, sx) order
-    blk_y, blk_x, sub_y, sub_x = np.meshgrid(range(hb), range(wb), range(r), range(r),
-                                             indexing="ij")
-    rows, cols = (r * blk_y + sub_y).reshape(-1), (r * blk_x + sub_x).reshape(-1)
-    inside = (rows < h) & (cols < w)
-    attention = jax.nn.softmax(jnp.where(inside[:, None], flat, -jnp.inf), axis=-2)
-    xs = np.where(inside, -1.0 + 2.0 * cols / max(w - 1, 1), 0.0).astype(np.float32)
-    ys = np.where(inside, -1.0 + 2.0 * rows / max(h - 1, 1), 0.0).astype(np.float32)
-    x = jnp.einsum("...pc,p->...c", attention, xs)
-    y = jnp.einsum("...pc,p->...c", attention, ys)
-    return jnp.concatenate([x, y], axis=-1)
-
-
 class Actor(nn.Module):
     """mu(s): obs [..., obs_dim] -> action [..., act_dim] in (-1, 1).
 
@@ -279,6 +258,31 @@ class Critic(nn.Module):
         return nn.sigmoid(nn.Dense(1)(x))[..., 0]
 
 
+def _keypoints(flat: jax.Array, rows: np.ndarray, cols: np.ndarray, size: tuple[int, int],
+               pixel_axis: int) -> jax.Array:
+    """Expected (x, y) of each channel's softmax over the pixels on `pixel_axis` of `flat`.
+
+    rows, cols [P]: each pixel's place in the image (any order); those outside the top-left
+    `size` = (h, w) are left out. Coordinates in [-1, 1], x to the right, y down the image.
+    """
+    h, w = size
+    inside = (rows < h) & (cols < w)
+    if not inside.all():
+        mask = inside if pixel_axis == -1 else inside[:, None]
+        flat = jnp.where(mask, flat, -jnp.inf)
+    attention = jax.nn.softmax(flat, axis=pixel_axis)  # over pixels, per channel
+    xs = np.where(inside, -1.0 + 2.0 * cols / max(w - 1, 1), 0.0).astype(np.float32)
+    ys = np.where(inside, -1.0 + 2.0 * rows / max(h - 1, 1), 0.0).astype(np.float32)
+    spec = "...pc,p->...c" if pixel_axis == -2 else "...cp,p->...c"
+    return jnp.concatenate([jnp.einsum(spec, attention, xs), jnp.einsum(spec, attention, ys)],
+                           axis=-1)
+
+
+def _pixel_grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    rows, cols = np.meshgrid(range(h), range(w), indexing="ij")
+    return rows.reshape(-1), cols.reshape(-1)
+
+
 def spatial_softmax(features: jax.Array) -> jax.Array:
     """Expected image coordinates of each channel's softmax over pixels (Levine et al. 2016).
 
@@ -289,12 +293,7 @@ def spatial_softmax(features: jax.Array) -> jax.Array:
       [..., 2 * C] keypoints: (x, y) per channel, in [-1, 1] (x to the right, y down the image).
     """
     *lead, h, w, c = features.shape
-    flat = features.reshape(*lead, h * w, c)
-    attention = jax.nn.softmax(flat, axis=-2)  # over pixels, per channel
-    ys, xs = jnp.meshgrid(jnp.linspace(-1.0, 1.0, h), jnp.linspace(-1.0, 1.0, w), indexing="ij")
-    x = jnp.einsum("...pc,p->...c", attention, xs.reshape(-1))
-    y = jnp.einsum("...pc,p->...c", attention, ys.reshape(-1))
-    return jnp.concatenate([x, y], axis=-1)
+    return _keypoints(features.reshape(*lead, h * w, c), *_pixel_grid(h, w), (h, w), -2)
 
 
 def spatial_softmax_nchw(features: jax.Array, valid: tuple[int, int]) -> jax.Array:
@@ -306,11 +305,21 @@ def spatial_softmax_nchw(features: jax.Array, valid: tuple[int, int]) -> jax.Arr
     h, w = valid
     *lead, c, _, _ = features.shape
     flat = features[..., :h, :w].reshape(*lead, c, h * w)
-    attention = jax.nn.softmax(flat, axis=-1)  # over pixels, per channel
-    ys, xs = jnp.meshgrid(jnp.linspace(-1.0, 1.0, h), jnp.linspace(-1.0, 1.0, w), indexing="ij")
-    x = jnp.einsum("...cp,p->...c", attention, xs.reshape(-1))
-    y = jnp.einsum("...cp,p->...c", attention, ys.reshape(-1))
-    return jnp.concatenate([x, y], axis=-1)
+    return _keypoints(flat, *_pixel_grid(h, w), valid, -1)
+
+
+def spatial_softmax_s2d(features: jax.Array, r: int, valid: tuple[int, int]) -> jax.Array:
+    """`spatial_softmax` of the valid top-left `valid` = (h, w) pixels of an s2d buffer.
+
+    features [..., B, B', r r C] in `space_to_depth` layout; no transpose back to pixels (the
+    softmax and the expected coordinates do not depend on the pixels' order).
+    """
+    *lead, hb, wb, rrc = features.shape
+    flat = features.reshape(*lead, hb * wb * r * r, rrc // (r * r))  # pixels (I, J, sy, sx)
+    blk_y, blk_x, sub_y, sub_x = np.meshgrid(range(hb), range(wb), range(r), range(r),
+                                             indexing="ij")
+    rows, cols = (r * blk_y + sub_y).reshape(-1), (r * blk_x + sub_x).reshape(-1)
+    return _keypoints(flat, rows, cols, valid, -2)
 
 
 class PallasConv(nn.Module):
