@@ -15,7 +15,7 @@ import math
 from ddpgwb_jax import tasks
 from ddpgwb_jax.agent import registry
 from ddpgwb_jax.cli import apply_overrides, check_keys, field_names
-from ddpgwb_jax.names import CONTROLLER_VARIANTS, CONV_IMPLS, check_pad_gap
+from ddpgwb_jax.names import CONTROLLER_VARIANTS, CONV_IMPLS, check_ls_iterations, check_pad_gap
 from ddpgwb_jax.session import (  # noqa: F401  (re-exported: a run's settings in one place)
     DEFAULT_SESSION,
     SESSION_KEYS,
@@ -103,6 +103,7 @@ class TrainConfig:
     obs: str = "state"  # what the actor sees: state (20-D) or image (two views + proprio)
     image_size: int = 128  # obs=image: height and width of each view in pixels
     pad_gap: float = 0.0  # m between the closed finger pads (0: touching, the scene; at most 0.04)
+    ls_iterations: int = 0  # solver line-search iterations (0: the scene's; cups 30, faster at 6)
     agent: AgentConfig = AgentConfig()
 
     # Derived sizes: read-only, never written back.
@@ -185,6 +186,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             raise ValueError(f"unknown agent.{name} {getattr(cfg.agent, name)!r}; valid: "
                              f"{', '.join(valid)}")
     check_pad_gap(cfg.pad_gap)
+    check_ls_iterations(cfg.ls_iterations)
     if cfg.image_size < 8:
         raise ValueError(f"image_size must be at least 8, got {cfg.image_size}")
     if cfg.update_ratio <= 0 or cfg.seed < 0:

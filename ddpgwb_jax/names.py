@@ -16,6 +16,13 @@ def check_pad_gap(gap: float) -> float:
         raise ValueError(f"pad_gap must be in [0, {PAD_GAP_MAX}] m, got {gap}")
     return gap
 
+
+def check_ls_iterations(n: int) -> int:
+    """`n` if it is a valid ls_iterations (0: the scene's own); raises ValueError otherwise."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise ValueError(f"ls_iterations must be a whole number >= 0 (0: the scene's), got {n!r}")
+    return n
+
 POLICY_FILE = "policy.msgpack"  # a finished run's best actors, next to its config.json
 # Written in a run directory whose env or base controllers were passed to `runner.run` instead of
 # built from its config.json: the CLI cannot rebuild them, so it refuses to resume such a run.

@@ -210,6 +210,8 @@ def closing_line(cfg: TrainConfig, summary: dict) -> str:
         f"; the base controller's cell is not measured yet (results/{table}/)"
     line += f"; DDPGwB at the paper's budget (200,000 steps) tests at {full}" if full else \
         "; DDPGwB at the paper's budget is not measured yet"
+    if cfg.ls_iterations and (base or full):
+        line += " (those cells with the scene's line search)"
     return line
 
 

@@ -296,6 +296,9 @@ def import_evaluation(cell: Cell, path: Path, episodes: int = 1000) -> None:
     if doc.get("pad_gap", 0.0) != cell.pad_gap:
         raise ValueError(f"{path}: pad_gap {doc.get('pad_gap', 0.0)}, the cell needs "
                          f"{cell.pad_gap}")
+    if doc.get("ls_iterations", 0):
+        raise ValueError(f"{path}: ls_iterations {doc['ls_iterations']}, the cells use the "
+                         "scene's (0)")
     _write_base(cell, res, episodes, {
         "card": doc["card"], "date": doc["date"], "command": doc["command"],
         "git_revision": doc.get("git_revision", "unknown (imported evaluation)")})

@@ -359,3 +359,27 @@ def test_pad_gap_sets_where_the_closed_pads_stand():
     np.testing.assert_array_equal(env.mj_model.geom_pos[pads], wide.geom_pos[pads])
     with pytest.raises(ValueError, match=r"pad_gap must be in \[0, 0.04\] m, got -0.01"):
         config.resolve_run(["pad_gap=-0.01"])
+
+
+def test_ls_iterations_sets_only_the_line_search():
+    """EnvConfig.ls_iterations changes the solver's line search and nothing else of the model;
+    0 keeps the scene's; the training config passes it to the env and refuses a bad one."""
+    from ddpgwb_jax import config
+    from ddpgwb_jax.envs import core
+    from ddpgwb_jax.training import make_env_and_controllers
+
+    scene = core.load_model("cup_cup.xml", EnvConfig())
+    assert scene.opt.ls_iterations == 30  # the cup scenes' own (assets/scenes/cup_solver.xml)
+    fast = core.load_model("cup_cup.xml", EnvConfig(ls_iterations=6))
+    assert fast.opt.ls_iterations == 6
+    for name in ("iterations", "tolerance", "ls_tolerance", "timestep", "cone", "solver"):
+        assert getattr(fast.opt, name) == getattr(scene.opt, name), name
+    np.testing.assert_array_equal(fast.geom_pos, scene.geom_pos)
+    cfg, _ = config.resolve_run(["task=cup_cup", "ls_iterations=6"])
+    env, _ = make_env_and_controllers(cfg)
+    assert env.config.ls_iterations == 6 and env.mjx_model.opt.ls_iterations == 6
+    for bad in ("-1", "2.5"):
+        with pytest.raises(ValueError, match="ls_iterations"):
+            config.resolve_run([f"ls_iterations={bad}"])
+    with pytest.raises(ValueError, match=r"ls_iterations must be a whole number >= 0"):
+        core.load_model("stacking.xml", EnvConfig(ls_iterations=-2))

@@ -65,6 +65,7 @@ def test_chunked_episodes_have_the_outcomes_of_one_batch(key):
         (["epsiodes=3"], "unknown key 'epsiodes'; valid keys: task, policy, episodes"),
         (["out=/no/such/dir/x.json"], "output folder does not exist"),
         (["pad_gap=0.1"], r"pad_gap must be in \[0, 0.04\] m, got 0.1"),
+        (["ls_iterations=-3"], r"ls_iterations must be a whole number >= 0 \(0: the scene's\)"),
     ],
 )
 def test_cli_errors(argv, message):
@@ -82,6 +83,18 @@ def test_a_runs_pad_gap_is_the_evaluations(tmp_path):
     with pytest.raises(ValueError, match="trained with pad_gap=0.02, not 0.0"):
         parse_args([f"policy={tmp_path}", "pad_gap=0"])
     assert parse_args(["pad_gap=0.03"]).pad_gap == 0.03  # base controllers: as given
+
+
+def test_a_runs_line_search_is_the_evaluations(tmp_path):
+    import json
+
+    (tmp_path / "config.json").write_text(json.dumps({"task": "cup_cup", "ls_iterations": 6}))
+    (tmp_path / "policy.msgpack").write_bytes(b"")
+    cfg = parse_args([f"policy={tmp_path}"])
+    assert (cfg.task, cfg.pad_gap, cfg.ls_iterations) == ("cup_cup", 0.0, 6)
+    with pytest.raises(ValueError, match="trained with ls_iterations=6, not 30"):
+        parse_args([f"policy={tmp_path}", "ls_iterations=30"])
+    assert parse_args(["ls_iterations=10"]).ls_iterations == 10  # base controllers: as given
 
 
 @pytest.mark.slow

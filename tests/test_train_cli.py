@@ -179,6 +179,15 @@ def test_the_closing_line_compares_with_the_base_controller():
     assert "base controller" in line and "paper's budget" in line
 
 
+def test_the_closing_line_says_when_the_cells_had_another_line_search():
+    from ddpgwb_jax.train import closing_line
+
+    summary = {"test_success_mean": 0.5, "env_steps_per_seed": 201000}
+    assert "line search" not in closing_line(resolve(["task=cup_cup"]), summary)
+    line = closing_line(resolve(["task=cup_cup", "ls_iterations=6"]), summary)
+    assert line.endswith("(those cells with the scene's line search)")
+
+
 def test_the_closing_line_of_a_pad_gap_run_reads_the_pad_gap_cells():
     from ddpgwb_jax.train import closing_line
 

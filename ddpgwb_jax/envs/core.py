@@ -18,6 +18,7 @@ from flax import struct
 
 from ddpgwb_jax._mjx import mjx
 from ddpgwb_jax.envs import iiwa
+from ddpgwb_jax.names import check_ls_iterations
 from ddpgwb_jax.obs_layout import (
     ACT_DIM,
     EE_POS,
@@ -81,6 +82,9 @@ class EnvConfig:
     object_yaw: float = float(np.pi / 4)
     impl: str = "jax"  # MJX backend ("jax"; "warp" where mujoco_warp is installed)
     pad_gap: float = 0.0  # m between the closed pads (iiwa.widen_pads); 0: they touch (the scene)
+    # the constraint solver's line-search iterations per Newton iteration (0: the scene's, 30 in
+    # the cup scenes); fewer make a cup step faster (BENCHMARKS.md, "The line search")
+    ls_iterations: int = 0
 
     @property
     def physics_steps(self) -> int:
@@ -124,12 +128,14 @@ class EnvState:
 
 
 def load_model(scene: str, config: EnvConfig) -> mujoco.MjModel:
-    """Loads a scene from assets/scenes and applies the config's timestep and pad gap."""
+    """Loads a scene from assets/scenes; applies the config's timestep, line search and pad gap."""
     path = iiwa.SCENES_DIR / scene
     if not path.is_file():
         raise FileNotFoundError(f"scene file not found: {path}")
     model = mujoco.MjModel.from_xml_path(str(path))
     model.opt.timestep = config.sim_dt
+    if check_ls_iterations(config.ls_iterations):
+        model.opt.ls_iterations = config.ls_iterations
     return iiwa.widen_pads(model, config.pad_gap)
 
 
