@@ -148,8 +148,9 @@ _PRESETS = {
     "wide": {"num_envs": 200, "collect_steps": 1},
     # SPEC §3: one env; after every 100 steps (one episode's worth) as many gradient steps.
     "paper": {"num_envs": 1, "collect_steps": 100},
-    # About 5 minutes on a 2-core CPU, compiling included: long enough for the actor to start
-    # succeeding on stacking (51.6% test success, 64 episodes, 2026-12-20).
+    # About 2 minutes on a 2-core CPU, compiling included: long enough for the actor to start
+    # succeeding on stacking (14.1% test success of 64 episodes, seeds 1-3 43.8 / 28.1 / 17.2%,
+    # 2026-12-24: results/runs/quick_stacking_cpu/).
     "quick": {"total_steps": 9600, "num_envs": 16, "collect_steps": 4, "eval_every": 1600,
               "eval_episodes": 16, "test_episodes": 64, "checkpoint_every": 2},
 }
