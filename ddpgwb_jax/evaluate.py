@@ -71,8 +71,8 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
                **{k: run_cfg.get(k, default) for k, default in RUN_PHYSICS.items()}}
         for k, v in run.items():
             if any(a.startswith(f"{k}=") for a in argv) and getattr(cfg, k) != v:
-                raise ValueError(f"the run in {cfg.policy} trained with {k}={v}, "
-                                 f"not {getattr(cfg, k)}")
+                what = f"on {v}" if k == "task" else f"with {k}={v}"
+                raise ValueError(f"the run in {cfg.policy} trained {what}, not {getattr(cfg, k)}")
         cfg = dataclasses.replace(cfg, **run)
     if cfg.video:
         from ddpgwb_jax.video import check_path
