@@ -316,6 +316,10 @@ def test_import_evaluation(tmp_path, monkeypatch):
     assert json.loads(gap.result(0).read_text())["pad_gap"] == common.PAD_GAP
     with pytest.raises(ValueError, match="pad_gap 0.02, the cell needs 0.0"):
         common.import_evaluation(cell, path)
+    # and the solver: an evaluation with another line search is no cell's
+    path.write_text(json.dumps({**doc, "ls_iterations": 6}))
+    with pytest.raises(ValueError, match=r"ls_iterations 6, the cells use the scene's \(0\)"):
+        common.import_evaluation(cell, path)
 
 
 def test_pad_gap_cells_are_table1s_with_the_gap():
