@@ -15,7 +15,7 @@ import math
 from ddpgwb_jax import tasks
 from ddpgwb_jax.agent import registry
 from ddpgwb_jax.cli import apply_overrides, check_keys, field_names
-from ddpgwb_jax.names import CONTROLLER_VARIANTS, CONV_IMPLS, check_ls_iterations, check_pad_gap
+from ddpgwb_jax.names import CONTROLLER_VARIANTS, CONV_IMPLS, check_run_physics
 from ddpgwb_jax.session import (  # noqa: F401  (re-exported: a run's settings in one place)
     DEFAULT_SESSION,
     SESSION_KEYS,
@@ -186,8 +186,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         if getattr(cfg.agent, name) not in valid:
             raise ValueError(f"unknown agent.{name} {getattr(cfg.agent, name)!r}; valid: "
                              f"{', '.join(valid)}")
-    check_pad_gap(cfg.pad_gap)
-    check_ls_iterations(cfg.ls_iterations)
+    check_run_physics(cfg)
     if cfg.image_size < 8:
         raise ValueError(f"image_size must be at least 8, got {cfg.image_size}")
     if cfg.update_ratio <= 0 or cfg.seed < 0:

@@ -28,7 +28,7 @@ from ddpgwb_jax import provenance  # noqa: E402
 from ddpgwb_jax import tasks as task_registry  # noqa: E402
 from ddpgwb_jax.cli import HELP_WORDS, guarded, parse_overrides  # noqa: E402
 from ddpgwb_jax.names import CONTROLLER_VARIANTS as VARIANTS  # noqa: E402
-from ddpgwb_jax.names import POLICY_FILE, check_ls_iterations, check_pad_gap  # noqa: E402
+from ddpgwb_jax.names import POLICY_FILE, RUN_PHYSICS, check_run_physics  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,10 +50,6 @@ class EvaluateConfig:
     ls_iterations: int = 0  # base controllers: solver line-search iterations (a run: its own)
 
 
-# Settings of the env that a trained run keeps in its config.json and its evaluation takes over.
-RUN_PHYSICS = {"pad_gap": 0.0, "ls_iterations": 0}
-
-
 def parse_args(argv: list[str]) -> EvaluateConfig:
     """Parses `key=value` arguments; raises ValueError with the valid choices."""
     cfg = parse_overrides(EvaluateConfig, argv)
@@ -67,21 +63,22 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
         if not Path(cfg.policy, POLICY_FILE).is_file():
             raise ValueError(f"{cfg.policy} holds no {POLICY_FILE}: the run has not finished")
         run_cfg = json.loads(Path(cfg.policy, "config.json").read_text())
-        run = {"task": run_cfg["task"],
-               **{k: run_cfg.get(k, default) for k, default in RUN_PHYSICS.items()}}
-        for k, v in run.items():
+        if any(a.startswith("task=") for a in argv) and cfg.task != run_cfg["task"]:
+            raise ValueError(f"the run in {cfg.policy} trained on {run_cfg['task']}, "
+                             f"not {cfg.task}")
+        physics = {k: run_cfg.get(k, default) for k, default in RUN_PHYSICS.items()}
+        for k, v in physics.items():
             if any(a.startswith(f"{k}=") for a in argv) and getattr(cfg, k) != v:
-                what = f"on {v}" if k == "task" else f"with {k}={v}"
-                raise ValueError(f"the run in {cfg.policy} trained {what}, not {getattr(cfg, k)}")
-        cfg = dataclasses.replace(cfg, **run)
+                raise ValueError(f"the run in {cfg.policy} trained with {k}={v}, "
+                                 f"not {getattr(cfg, k)}")
+        cfg = dataclasses.replace(cfg, task=run_cfg["task"], **physics)
     if cfg.video:
         from ddpgwb_jax.video import check_path
 
         check_path(cfg.video)
         if "all" in (cfg.task, cfg.policy) or cfg.video_episodes < 1:
             raise ValueError("a video needs one task, one policy and video_episodes >= 1")
-    check_pad_gap(cfg.pad_gap)
-    check_ls_iterations(cfg.ls_iterations)
+    check_run_physics(cfg)
     if min(cfg.episodes, cfg.episode_length, cfg.ensemble_length) < 1:
         raise ValueError("episodes, episode_length and ensemble_length must be positive")
     if cfg.chunk < 0 or (cfg.chunk and cfg.episodes % cfg.chunk):
@@ -89,13 +86,6 @@ def parse_args(argv: list[str]) -> EvaluateConfig:
     if cfg.out and not Path(cfg.out).parent.is_dir():
         raise ValueError(f"output folder does not exist: {Path(cfg.out).parent}")
     return cfg
-
-
-def _env_config(cfg, limit: int):
-    """The env of an evaluation: `limit` steps, the physics settings of `cfg` (RUN_PHYSICS)."""
-    from ddpgwb_jax.envs import EnvConfig
-
-    return EnvConfig(episode_length=limit, **{k: getattr(cfg, k) for k in RUN_PHYSICS})
 
 
 def _chunked(fn, cfg: EvaluateConfig, limit: int, *args) -> dict:
@@ -118,11 +108,11 @@ def evaluate_controllers(task: str, variants, cfg: EvaluateConfig) -> dict:
     import jax
 
     from ddpgwb_jax.controllers import CONTROLLERS, controller_law
-    from ddpgwb_jax.envs import make_env
+    from ddpgwb_jax.envs import EnvConfig, make_env
     from ddpgwb_jax.evaluation import evaluate
 
     horizon = max(cfg.episode_length, cfg.ensemble_length)
-    env = make_env(task, _env_config(cfg, horizon))
+    env = make_env(task, EnvConfig.of_run(cfg, horizon))
     chunk = cfg.chunk or cfg.episodes
     compiled = {}  # per control law: numbers and limit are traced, so its variants share one
 
@@ -147,16 +137,16 @@ def make_policy(task: str, policy: str, cfg: EvaluateConfig):
     The image size is set for image policies: they take `(obs, frames)` rendered at that size.
     """
     from ddpgwb_jax.controllers import make_controller
-    from ddpgwb_jax.envs import make_env
+    from ddpgwb_jax.envs import EnvConfig, make_env
 
     if policy in VARIANTS:
         limit = cfg.ensemble_length if policy in ("base0", "base1") else cfg.episode_length
-        env = make_env(task, _env_config(cfg, limit))
+        env = make_env(task, EnvConfig.of_run(cfg, limit))
         return env, make_controller(task, policy), None
     from ddpgwb_jax.policies import load_policy
 
     trained = load_policy(policy, cfg.policy_seed)
-    env = make_env(task, _env_config(trained.cfg, trained.cfg.episode_length))
+    env = make_env(task, EnvConfig.of_run(trained.cfg, trained.cfg.episode_length))
     return env, trained.act, trained.cfg.image_size if trained.image else None
 
 

@@ -23,6 +23,18 @@ def check_ls_iterations(n: int) -> int:
         raise ValueError(f"ls_iterations must be a whole number >= 0 (0: the scene's), got {n!r}")
     return n
 
+
+# The env settings a run keeps in its config.json (the scene's own at these defaults); its
+# evaluations take them over. TrainConfig and EvaluateConfig carry each as a field.
+RUN_PHYSICS = {"pad_gap": 0.0, "ls_iterations": 0}
+_PHYSICS_CHECKS = {"pad_gap": check_pad_gap, "ls_iterations": check_ls_iterations}
+
+
+def check_run_physics(cfg) -> None:
+    """Checks every RUN_PHYSICS field of `cfg`; raises ValueError naming the first bad one."""
+    for name in RUN_PHYSICS:
+        _PHYSICS_CHECKS[name](getattr(cfg, name))
+
 POLICY_FILE = "policy.msgpack"  # a finished run's best actors, next to its config.json
 # Written in a run directory whose env or base controllers were passed to `runner.run` instead of
 # built from its config.json: the CLI cannot rebuild them, so it refuses to resume such a run.

@@ -383,3 +383,11 @@ def test_ls_iterations_sets_only_the_line_search():
             config.resolve_run([f"ls_iterations={bad}"])
     with pytest.raises(ValueError, match=r"ls_iterations must be a whole number >= 0"):
         core.load_model("stacking.xml", EnvConfig(ls_iterations=-2))
+    # the run's physics settings are one list: fields of the env, training and evaluate configs
+    # with the scene's defaults, and what EnvConfig.of_run carries over
+    from ddpgwb_jax.evaluate import EvaluateConfig
+    from ddpgwb_jax.names import RUN_PHYSICS
+
+    for kind in (EnvConfig, config.TrainConfig, EvaluateConfig):
+        assert {k: getattr(kind(), k) for k in RUN_PHYSICS} == RUN_PHYSICS, kind
+    assert EnvConfig.of_run(cfg, 7) == EnvConfig(episode_length=7, ls_iterations=6)

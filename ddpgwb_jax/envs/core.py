@@ -18,7 +18,7 @@ from flax import struct
 
 from ddpgwb_jax._mjx import mjx
 from ddpgwb_jax.envs import iiwa
-from ddpgwb_jax.names import check_ls_iterations
+from ddpgwb_jax.names import RUN_PHYSICS, check_ls_iterations
 from ddpgwb_jax.obs_layout import (
     ACT_DIM,
     EE_POS,
@@ -86,6 +86,11 @@ class EnvConfig:
     # the cup scenes); fewer make a cup step faster (BENCHMARKS.md, "The line search")
     ls_iterations: int = 0
 
+    @classmethod
+    def of_run(cls, cfg, episode_length: int) -> "EnvConfig":
+        """The env of a run or an evaluation: `episode_length` steps, the RUN_PHYSICS of `cfg`."""
+        return cls(episode_length=episode_length, **{k: getattr(cfg, k) for k in RUN_PHYSICS})
+
     @property
     def physics_steps(self) -> int:
         """Physics steps of sim_dt per substep; raises ValueError unless a whole number."""
@@ -134,7 +139,7 @@ def load_model(scene: str, config: EnvConfig) -> mujoco.MjModel:
         raise FileNotFoundError(f"scene file not found: {path}")
     model = mujoco.MjModel.from_xml_path(str(path))
     model.opt.timestep = config.sim_dt
-    if check_ls_iterations(config.ls_iterations):
+    if check_ls_iterations(config.ls_iterations) > 0:  # 0: the scene's own
         model.opt.ls_iterations = config.ls_iterations
     return iiwa.widen_pads(model, config.pad_gap)
 

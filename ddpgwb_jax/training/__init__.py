@@ -47,8 +47,7 @@ def make_env_and_controllers(cfg: TrainConfig):
     from ddpgwb_jax.controllers import make_controller
     from ddpgwb_jax.envs import EnvConfig, make_env
 
-    env = make_env(cfg.task, EnvConfig(episode_length=cfg.episode_length, pad_gap=cfg.pad_gap,
-                                       ls_iterations=cfg.ls_iterations))
+    env = make_env(cfg.task, EnvConfig.of_run(cfg, cfg.episode_length))
     return env, [make_controller(cfg.task, v) for v in cfg.agent.controllers]
 
 def agent_for(cfg: TrainConfig, env, controllers: Sequence[Callable],
