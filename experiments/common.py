@@ -93,10 +93,15 @@ def no_target_actor(tasks) -> list[Cell]:
 
 
 def pad_gap(tasks) -> list[Cell]:
-    # beside table1's DDPGwB and base cells (pads touching): the same cells with the gap
-    return [c for t in tasks for c in (
-        Cell("pad_gap", t, "base", controller="default", seeds=1, pad_gap=PAD_GAP),
-        Cell("pad_gap", t, "ddpgwb", ("algo=ddpgwb", f"pad_gap={PAD_GAP}")))]
+    # table1's cells and the no-target-actor ablation's, with the gap
+    gap = f"pad_gap={PAD_GAP}"
+    cells = []
+    for t in tasks:
+        cells += [Cell("pad_gap", t, m, (*o, gap)) for m, o in TABLE1_METHODS.items()]
+        cells.append(Cell("pad_gap", t, "without_target",
+                          ("algo=ddpgwb", "agent.target_actor=false", gap)))
+        cells.append(Cell("pad_gap", t, "base", controller="default", seeds=1, pad_gap=PAD_GAP))
+    return cells
 
 
 def images(tasks) -> list[Cell]:

@@ -1,11 +1,13 @@
-"""DDPGwB and its base controller with the closed finger pads 2 cm apart (`pad_gap=0.02`).
+"""Table 1 and the no-target-actor ablation with the closed finger pads 2 cm apart (`pad_gap=0.02`).
 
-  python experiments/pad_gap.py [--tasks stacking] [--missing] [--set preset=wide]
+  python experiments/pad_gap.py [--tasks stacking] [--methods ddpgwb,base] [--missing]
+                                [--set preset=wide]
 
-Beside table1's DDPGwB and base cells (pads touching, the scenes' default): whether the finger
-geometry, which changes how the exploration noise spoils the release (docs/experiments.md),
-changes DDPGwB's margin over its controller. Results: results/pad_gap/<task>/<method>/; the
-table: experiments/plot.py.
+Beside table1's cells (pads touching, the scenes' default): whether the finger geometry, which
+changes how the exploration noise spoils the release (docs/experiments.md), changes DDPGwB's
+margin over its controller, and every method's cell with the gap, so that the gap can become the
+scenes' default with its Table 1 whole. Results: results/pad_gap/<task>/<method>/; the tables:
+experiments/plot.py.
 """
 
 import sys

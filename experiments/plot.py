@@ -67,19 +67,24 @@ def cards(docs: list[dict]) -> set[str]:
     return {f"{d['card']}, {d['date']}" for d in docs}
 
 
-def table1_md() -> str:
+def table1_md(experiment: str = "table1") -> str:
+    """Table 1 of `experiment`'s cells, ours / the paper's; pad_gap adds the ablation's row."""
+    titles = dict(METHOD_TITLES)
+    if experiment == "pad_gap":
+        titles["without_target"] = "DDPGwB without target actor"
     head = ("| method | " + " | ".join(f"{TASK_TITLES[t]} test (ours / paper)" for t in TASKS)
             + " | " + " | ".join(f"{TASK_TITLES[t]} train (ours / paper)" for t in TASKS) + " |")
     lines = [head, "|" + "---|" * 7]
     seen, cells = set(), {}
-    for m, title in METHOD_TITLES.items():
-        docs = {t: load("table1", t, m) for t in TASKS}
+    for m, title in titles.items():
+        docs = {t: load(experiment, t, m) for t in TASKS}
         cells.update({(t, m): d for t, d in docs.items()})
         seen |= set().union(*(cards(d) for d in docs.values()))
-        test = [f"{stat(docs[t], 'test_success')} / {PAPER_TABLE1[m][0][i]:.2f}"
-                for i, t in enumerate(TASKS)]
-        train = [f"{stat(docs[t], 'train_success')} / {PAPER_TABLE1[m][1][i]:.2f}"
-                 for i, t in enumerate(TASKS)]
+        paper = PAPER_TABLE1.get(m)  # the ablation has no paper figures
+        test = [f"{stat(docs[t], 'test_success')} / "
+                + (f"{paper[0][i]:.2f}" if paper else "—") for i, t in enumerate(TASKS)]
+        train = [f"{stat(docs[t], 'train_success')} / "
+                 + (f"{paper[1][i]:.2f}" if paper else "—") for i, t in enumerate(TASKS)]
         lines.append(f"| {title} | " + " | ".join(test + train) + " |")
     return _with_cards(lines, seen) + "\n" + device_time(cells) + "\n"
 
@@ -154,14 +159,17 @@ def no_target_md() -> str:
 
 
 def pad_gap_md() -> str:
+    """DDPGwB's margin with and without the gap, then Table 1 with the gap."""
     gap = f"pads {common.PAD_GAP * 100:g} cm apart"
-    return _task_table(
+    margin = _task_table(
         "| task | base, pads touching | DDPGwB, pads touching (train) | "
         f"base, {gap} | DDPGwB, {gap} (train) |", [
             (lambda t: load("table1", t, "base"), lambda t, d: stat(d, "test_success")),
             (lambda t: load("table1", t, "ddpgwb"), _test_and_train),
             (lambda t: load("pad_gap", t, "base"), lambda t, d: stat(d, "test_success")),
             (lambda t: load("pad_gap", t, "ddpgwb"), _test_and_train)])
+    return (margin + f"\nTable 1 with the {gap} (a \"—\" is a cell not yet run):\n\n"
+            + table1_md("pad_gap"))
 
 
 def _test_and_train(task: str, docs: list[dict]) -> str:

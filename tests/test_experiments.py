@@ -326,12 +326,17 @@ def test_pad_gap_cells_are_table1s_with_the_gap():
     from ddpgwb_jax.config import resolve_run
 
     cells = {c.method: c for c in common.cells_of(["pad_gap"], ["block_cup"])}
-    assert set(cells) == {"base", "ddpgwb"}
+    assert set(cells) == {*common.TABLE1_METHODS, "base", "without_target"}
     assert cells["base"].pad_gap == common.PAD_GAP and cells["base"].controller == "default"
-    cfg, _ = resolve_run(["task=block_cup", *cells["ddpgwb"].overrides])
-    plain, _ = resolve_run(["task=block_cup", *common.TABLE1_METHODS["ddpgwb"]])
-    assert cfg.pad_gap == common.PAD_GAP and cfg.__class__(**{
-        **vars(cfg), "pad_gap": 0.0}) == plain
+    plain_cells = {c.method: c for c in common.cells_of(["table1", "no_target_actor"],
+                                                        ["block_cup"])}
+    for method, cell in cells.items():
+        if method == "base":
+            continue
+        cfg, _ = resolve_run(["task=block_cup", *cell.overrides])
+        plain, _ = resolve_run(["task=block_cup", *plain_cells[method].overrides])
+        assert cfg.pad_gap == common.PAD_GAP, method
+        assert cfg.__class__(**{**vars(cfg), "pad_gap": 0.0}) == plain, method
 
 
 def test_git_revision_of_a_tree_without_git_comes_from_the_environment(monkeypatch):
