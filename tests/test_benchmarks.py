@@ -126,3 +126,19 @@ def test_the_stress_run_names_what_holds_its_lowest_object():
     table = sum(c[3] for c in lowest["contacts_mm"] if set(c[:2]) == {"table", "green_cube"})
     assert table > 5.0 and len(lowest["arm_torques"]) == 7
     assert max(abs(t) for t in lowest["arm_torques"]) > 1.0
+
+
+def test_the_rerender_benchmark_refuses_bad_sizes_before_any_work(tmp_path, capsys):
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "rerender.py"
+    spec = importlib.util.spec_from_file_location("rerender", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = tmp_path / "rerender.json"
+    for argv in (["--seeds", "0"], ["--buffer", "-1"], ["--reps", "0"]):
+        with pytest.raises(SystemExit) as exit_info:
+            module.main([*argv, "--out", str(out)])
+        assert exit_info.value.code == 2 and "must be positive" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        module.main(["--out", str(tmp_path / "missing" / "rerender.json")])
+    assert exit_info.value.code == 2 and "does not exist" in capsys.readouterr().err
+    assert not out.exists()
