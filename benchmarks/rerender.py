@@ -28,9 +28,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ddpgwb_jax.config import resolve  # noqa: E402
-from ddpgwb_jax.envs import make_env  # noqa: E402
 from ddpgwb_jax.names import TASK_NAMES  # noqa: E402
-from ddpgwb_jax.training import make_train, seed_keys  # noqa: E402
+from ddpgwb_jax.training import make_env_and_controllers, make_train, seed_keys  # noqa: E402
 
 # the paper's image run, as experiments/images.py trains it (its buffer: --buffer)
 PAPER_IMAGE = ("obs=image", "total_steps=400000", "update_ratio=0.5")
@@ -43,7 +42,7 @@ def saved_state(trainer, cfg, distinct: int):
     """
     abstract = jax.eval_shape(jax.vmap(trainer.init), seed_keys(cfg))
     saved = jax.eval_shape(jax.vmap(trainer.strip_frames), abstract)
-    env = make_env(cfg.task)
+    env = make_env_and_controllers(cfg)[0]  # the run's own env
     resets = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), distinct))
     pool = resets.data.qpos  # [distinct, nq]
     nq = pool.shape[-1]

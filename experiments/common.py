@@ -93,15 +93,12 @@ def no_target_actor(tasks) -> list[Cell]:
 
 
 def pad_gap(tasks) -> list[Cell]:
-    # table1's cells and the no-target-actor ablation's, with the gap
-    gap = f"pad_gap={PAD_GAP}"
-    cells = []
-    for t in tasks:
-        cells += [Cell("pad_gap", t, m, (*o, gap)) for m, o in TABLE1_METHODS.items()]
-        cells.append(Cell("pad_gap", t, "without_target",
-                          ("algo=ddpgwb", "agent.target_actor=false", gap)))
-        cells.append(Cell("pad_gap", t, "base", controller="default", seeds=1, pad_gap=PAD_GAP))
-    return cells
+    # table1's cells and the no-target-actor ablation's own, each with the gap
+    plain = table1(tasks) + [c for c in no_target_actor(tasks) if c.experiment != "table1"]
+    return [dataclasses.replace(c, experiment="pad_gap", pad_gap=PAD_GAP) if c.controller
+            else dataclasses.replace(c, experiment="pad_gap",
+                                     overrides=(*c.overrides, f"pad_gap={PAD_GAP}"))
+            for c in plain]
 
 
 def images(tasks) -> list[Cell]:

@@ -67,11 +67,8 @@ def cards(docs: list[dict]) -> set[str]:
     return {f"{d['card']}, {d['date']}" for d in docs}
 
 
-def table1_md(experiment: str = "table1") -> str:
-    """Table 1 of `experiment`'s cells, ours / the paper's; pad_gap adds the ablation's row."""
-    titles = dict(METHOD_TITLES)
-    if experiment == "pad_gap":
-        titles["without_target"] = "DDPGwB without target actor"
+def table1_md(experiment: str = "table1", titles: dict[str, str] = METHOD_TITLES) -> str:
+    """Table 1 of `experiment`'s cells (a row per method of `titles`), ours / the paper's."""
     head = ("| method | " + " | ".join(f"{TASK_TITLES[t]} test (ours / paper)" for t in TASKS)
             + " | " + " | ".join(f"{TASK_TITLES[t]} train (ours / paper)" for t in TASKS) + " |")
     lines = [head, "|" + "---|" * 7]
@@ -169,7 +166,8 @@ def pad_gap_md() -> str:
             (lambda t: load("pad_gap", t, "base"), lambda t, d: stat(d, "test_success")),
             (lambda t: load("pad_gap", t, "ddpgwb"), _test_and_train)])
     return (margin + f"\nTable 1 with the {gap} (a \"—\" is a cell not yet run):\n\n"
-            + table1_md("pad_gap"))
+            + table1_md("pad_gap", {**METHOD_TITLES,
+                                    "without_target": "DDPGwB without target actor"}))
 
 
 def _test_and_train(task: str, docs: list[dict]) -> str:
