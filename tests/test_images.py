@@ -12,7 +12,7 @@ import pytest
 from ddpgwb_jax import config
 from ddpgwb_jax.agent.networks import ImageActor, spatial_softmax
 from ddpgwb_jax.frame_buffer import last_capacity_for, make_frame_buffer
-from ddpgwb_jax.training import make_train, seed_keys
+from ddpgwb_jax.training import make_train, render_in_batches, seed_keys
 from ddpgwb_jax.types import Transition
 
 pytestmark = pytest.mark.slow  # MJX physics, rendering or compiles: minutes on a CPU
@@ -352,6 +352,28 @@ def test_image_obs_needs_ddpgwb():
         config.resolve(["obs=image", "algo=her"])
     with pytest.raises(ValueError, match="unknown obs 'pixels'"):
         config.resolve(["obs=pixels"])
+
+
+def test_the_rerender_fills_the_frames_in_place_with_no_copy_of_them():
+    """A resumed run's re-render (vmapped over seeds) equals `lax.map`'s frames, and its
+    working memory stays one batch's: it does not grow with the number of frames."""
+
+    def render(q):  # a stand-in renderer in integers (exact): qpos [9] -> two uint8 views
+        k = (q * 100).astype(jnp.int32)[:, None, None]
+        img = (k * jnp.arange(32)[:, None] + k * k * jnp.arange(32)).sum(0) % 256
+        return jnp.broadcast_to(img.astype(jnp.uint8)[None, :, :, None], (2, 32, 32, 3))
+
+    ours = jax.jit(jax.vmap(lambda q: render_in_batches(render, q, 64)))
+    qpos = jax.random.normal(jax.random.key(0), (3, 200, 9))  # 3 full batches and 8 rows more
+    want = jax.vmap(lambda q: jax.lax.map(render, q, batch_size=64))(qpos)
+    np.testing.assert_array_equal(np.asarray(ours(qpos)), np.asarray(want))
+
+    def temp(n):
+        x = jax.ShapeDtypeStruct((3, n, 9), jnp.float32)
+        return ours.lower(x).compile().memory_analysis().temp_size_in_bytes
+
+    extra_frames = 3 * (4096 - 1024) * 2 * 32 * 32 * 3
+    assert temp(4096) - temp(1024) < extra_frames / 8
 
 
 @pytest.mark.slow  # three short image runs of the stacking env

@@ -89,6 +89,29 @@ def _buffer(cfg: TrainConfig, env):
 RERENDER_BATCH = 256
 
 
+def render_in_batches(render_qpos: Callable, qpos: jax.Array, batch: int) -> jax.Array:
+    """`render_qpos` of every row of `qpos` [n, nq], `batch` rows at a time: frames [n, ...].
+
+    The frames are written into their own array by a loop that updates it in place, so the
+    peak memory is the frames and one batch's work, also vmapped over seeds. (A `lax.map`
+    stacks its batches along a new leading axis; vmapped, moving the seed axis back in front
+    copied every frame once more: 99 GiB for the paper's 5-seed image run, over an H100's 80.)
+    """
+    n = qpos.shape[0]
+    size = min(batch, n)
+    full, rest = divmod(n, size)
+    one = jax.eval_shape(render_qpos, qpos[0])
+
+    def step(i, out):
+        rows = jax.lax.dynamic_slice_in_dim(qpos, i * size, size)
+        return jax.lax.dynamic_update_slice_in_dim(out, jax.vmap(render_qpos)(rows), i * size, 0)
+
+    out = jax.lax.fori_loop(0, full, step, jnp.zeros((n, *one.shape), one.dtype))
+    if rest:
+        out = out.at[full * size:].set(jax.vmap(render_qpos)(qpos[full * size:]))
+    return out
+
+
 def frame_codec(render_qpos: Callable, rerender_batch: int = RERENDER_BATCH):
     """(strip, restore): an image run's state without its frames, and the frames rendered back.
 
@@ -106,7 +129,7 @@ def frame_codec(render_qpos: Callable, rerender_batch: int = RERENDER_BATCH):
             head=nil, last=nil, replay=fb.replay.replace(data=data)))
 
     def frames_of(qpos: jax.Array) -> jax.Array:
-        return jax.lax.map(render_qpos, qpos, batch_size=min(rerender_batch, qpos.shape[0]))
+        return render_in_batches(render_qpos, qpos, rerender_batch)
 
     def restore(ts: TrainState) -> TrainState:
         fb = ts.replay
