@@ -11,13 +11,15 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import NamedSharding
 
-from ddpgwb_jax import checkpoint, distributed, run_files
+from ddpgwb_jax import checkpoint, distributed, run_files, tasks
+from ddpgwb_jax.agent import registry
 from ddpgwb_jax.config import DEFAULT_SESSION, Session, TrainConfig, to_dict
 from ddpgwb_jax.distributed import seed_sharding
 from ddpgwb_jax.names import CUSTOM_PARTS_FILE, POLICY_FILE
@@ -73,18 +75,12 @@ class _Evaluations:
     under way on their own, oldest first, so that a checkpoint never holds one.
     """
 
-    def __init__(self, trainer: Trainer, shard: NamedSharding, learn_c, score_c, eval_key_fn):
-        self.trainer, self.learn_c, self.score_c = trainer, learn_c, score_c
+    def __init__(self, progs: "_Programs"):
+        self.trainer, self.learn_c, self.score_c = progs.trainer, progs.learn_c, progs.score_c
+        self.record, self.record_pending, self.oldest = (progs.record, progs.record_pending,
+                                                         progs.oldest)
+        self.eval_key = progs.eval_key_fn
         self.pending = 0  # evaluations under way
-        if trainer.overlap:
-            self.record_pending = jax.jit(jax.vmap(trainer.record_pending), donate_argnums=0,
-                                          out_shardings=shard)
-            # the actor and key of each seed's oldest evaluation under way
-            self.oldest = jax.jit(jax.vmap(trainer.first_pending), out_shardings=shard)
-        else:
-            self.record = jax.jit(jax.vmap(trainer.record), donate_argnums=0,
-                                  out_shardings=shard)
-            self.eval_key = eval_key_fn
 
     def period(self, state, write):
         if self.trainer.overlap:
@@ -107,8 +103,52 @@ class _Evaluations:
         return state
 
 
-def _compile(trainer: Trainer, shard: NamedSharding, keys: jax.Array):
-    """(init_fn, eval_key_fn, abstract state, compiled period, compiled test batch)."""
+class _Programs(NamedTuple):
+    """What a run builds and compiles before its first period (`_build`)."""
+
+    trainer: Trainer
+    shard: NamedSharding
+    keys: jax.Array
+    init_fn: Callable
+    eval_key_fn: Callable
+    abstract: Any  # the state's shapes
+    learn_c: Callable  # a period (its evaluation overlapped where trainer.overlap)
+    score_c: Callable  # a batch of test episodes
+    saved_form: tuple  # (to_saved, saved abstract, from_saved): `_saved_form`
+    record: Callable | None  # separate evaluations: a period's record
+    record_pending: Callable | None  # overlapped: the oldest evaluation's record
+    oldest: Callable | None  # overlapped: the actor and key of the oldest evaluation
+    test_keys: Callable
+
+
+# The programs of the last run in this process and what they were built from: a run with the
+# same config, env, controllers and devices (a stopped run resumed, or started again, from
+# Python or a notebook) takes them instead of tracing and compiling them again. Tracing alone
+# takes tens of seconds, and a trace made again may not match the persistent compile cache.
+_LAST: dict = {}
+
+
+def _build_key(cfg: TrainConfig, env, controllers, devices):
+    key = (cfg, env, None if controllers is None else tuple(controllers), devices,
+           jax.process_count(), tasks.TASKS.get(cfg.task), registry.ALGORITHMS.get(cfg.algo))
+    try:
+        hash(key)
+    except TypeError:  # an env or controller that cannot be compared: build it anew
+        return None
+    return key
+
+
+def _build(cfg: TrainConfig, env, controllers, devices) -> tuple["_Programs", bool]:
+    """(the run's programs, whether they were the last run's)."""
+    key = _build_key(cfg, env, controllers, devices)
+    if key is not None and _LAST.get("key") == key:
+        progs = _LAST["programs"]
+        distributed.check_fits(progs.abstract, progs.shard.mesh.devices.size)
+        return progs, True
+    _LAST.clear()  # the last run's programs go before this run's are built
+    trainer = make_train(cfg, env, controllers)
+    shard = seed_sharding(cfg, devices)  # every array below has the seed axis first
+    keys = distributed.to_devices(seed_keys(cfg), shard)
     init_fn, eval_key_fn, abstract, lower = programs(trainer, shard, keys)
     # before compiling or writing anything
     distributed.check_fits(abstract, shard.mesh.devices.size)
@@ -118,7 +158,18 @@ def _compile(trainer: Trainer, shard: NamedSharding, keys: jax.Array):
         score_future = pool.submit(score_lowered.compile)
         learn_c = lower["learn"]().compile()
         score_c = score_future.result()
-    return init_fn, eval_key_fn, abstract, learn_c, score_c
+    vjit = lambda f, **kw: jax.jit(jax.vmap(f), out_shardings=shard, **kw)  # noqa: E731
+    overlap = trainer.overlap
+    progs = _Programs(
+        trainer, shard, keys, init_fn, eval_key_fn, abstract, learn_c, score_c,
+        _saved_form(trainer, shard, abstract),
+        None if overlap else vjit(trainer.record, donate_argnums=0),
+        vjit(trainer.record_pending, donate_argnums=0) if overlap else None,
+        vjit(trainer.first_pending) if overlap else None,
+        vjit(trainer.test_keys))
+    if key is not None:
+        _LAST.update(key=key, programs=progs)
+    return progs, False
 
 
 def _saved_form(trainer: Trainer, shard: NamedSharding, abstract):
@@ -187,26 +238,24 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     say = run_files.notice(session.progress and main)
     say(f"building and compiling {cfg.task} {cfg.algo} x{cfg.seeds} seeds on "
         f"{distributed.card()} (minutes on a CPU the first time; cached after) ...")
-    trainer = make_train(cfg, env, controllers)
-    shard = seed_sharding(cfg, session.devices)  # every array below has the seed axis first
-    keys = distributed.to_devices(seed_keys(cfg), shard)
     t0 = time.perf_counter()
-    init_fn, eval_key_fn, abstract, learn_c, score_c = _compile(trainer, shard, keys)
+    progs, reused = _build(cfg, env, controllers, session.devices)
     custom = [name for name, part in (("env", env), ("controllers", controllers))
               if part is not None]
-    to_saved, saved_abstract, from_saved = _saved_form(trainer, shard, abstract)
+    to_saved, saved_abstract, from_saved = progs.saved_form
     state, book = _open(cfg, run_dir, resume, command, custom, main, saved_abstract,
-                        lambda: init_fn(keys))
+                        lambda: progs.init_fn(progs.keys))
     if resume:  # image runs render their frames again here
-        state = from_saved(distributed.to_devices(state, shard))
+        state = from_saved(distributed.to_devices(state, progs.shard))
     jax.block_until_ready(state)
     book.timings["compile_s"] += time.perf_counter() - t0
-    say(f"compiled in {time.perf_counter() - t0:.0f} s")
-    evaluations = _Evaluations(trainer, shard, learn_c, score_c, eval_key_fn)
-    state = _periods(cfg, session, run_dir, state, book, evaluations, t0, main, to_saved)
+    say(("took the programs of the last run in this process" if reused else "compiled")
+        + f" in {time.perf_counter() - t0:.0f} s")
+    state = _periods(cfg, session, run_dir, state, book, _Evaluations(progs), t0, main,
+                     to_saved)
     if book.evals_done < cfg.num_evals and session.checkpoint_every > 0:
         return None
-    return _final_test(cfg, session, run_dir, trainer, state, book, score_c, shard, t0, main)
+    return _final_test(cfg, session, run_dir, progs, state, book, t0, main)
 
 
 def _periods(cfg: TrainConfig, session: Session, run_dir: Path, state, book: _Book,
@@ -269,11 +318,12 @@ def _periods(cfg: TrainConfig, session: Session, run_dir: Path, state, book: _Bo
     return state
 
 
-def _final_test(cfg: TrainConfig, session: Session, run_dir: Path, trainer: Trainer, state,
-                book: _Book, score_c, shard: NamedSharding, t0: float, main: bool) -> dict:
+def _final_test(cfg: TrainConfig, session: Session, run_dir: Path, progs: _Programs, state,
+                book: _Book, t0: float, main: bool) -> dict:
     """The final test of every seed's best actor; writes the policy and summary.json."""
+    trainer, score_c, shard = progs.trainer, progs.score_c, progs.shard
     t_test = time.perf_counter()
-    test_keys = jax.jit(jax.vmap(trainer.test_keys), out_shardings=shard)(state)
+    test_keys = progs.test_keys(state)
     chunks = test_keys.shape[1]
     run_files.notice(session.progress and main)(
         f"final test of the best parameters: {cfg.test_episodes} episodes per seed")

@@ -266,26 +266,29 @@ def test_relative_features_are_the_offsets_the_controllers_steer_by():
 
 
 def _settle(env, poses, vel0=None, seconds=1.0):
-    """MJX physics from objects placed at `poses` ([2, 3] centres, upright), the arm at home.
+    """MJX physics from objects placed at `poses` ([cases, 2, 3] centres, upright), the arm at
+    home, every case in one vmapped program.
 
-    Returns the objects' centres after `seconds`. `vel0` is object 0's start velocity [3].
+    Returns the objects' centres [cases, 2, 3] after `seconds`. `vel0` is object 0's start
+    velocity per case ([cases, 3]).
     """
+    poses = jnp.asarray(poses, jnp.float32)
+    vel0 = jnp.zeros((len(poses), 3)) if vel0 is None else jnp.asarray(vel0, jnp.float32)
     state = env.reset_to(jnp.zeros((2, 2)), jnp.zeros(2))
-    qpos, qvel = state.data.qpos, state.data.qvel
-    for i in range(2):
-        qpos = qpos.at[int(env.ids.object_qpos[i]):int(env.ids.object_qpos[i]) + 3].set(poses[i])
-    if vel0 is not None:
-        a = int(env.ids.object_dof[0])
-        qvel = qvel.at[a:a + 3].set(jnp.asarray(vel0, jnp.float32))
     steps = round(seconds / env.config.sim_dt)
 
-    def run(data):
-        data = data.replace(qpos=qpos, qvel=qvel)
+    def run(pose, vel):
+        qpos, qvel = state.data.qpos, state.data.qvel
+        for i in range(2):
+            a = int(env.ids.object_qpos[i])
+            qpos = qpos.at[a:a + 3].set(pose[i])
+        a = int(env.ids.object_dof[0])
+        data = state.data.replace(qpos=qpos, qvel=qvel.at[a:a + 3].set(vel))
         data, _ = jax.lax.scan(lambda d, _: (mjx.step(env.mjx_model, d), None), data, None,
                                length=steps)
         return data.xpos[env.ids.object_body]
 
-    return np.asarray(jax.jit(run)(state.data))
+    return np.asarray(jax.jit(jax.vmap(run))(poses, vel0))
 
 
 def test_a_dropped_cube_stays_in_the_cup():
@@ -293,10 +296,11 @@ def test_a_dropped_cube_stays_in_the_cup():
     faces: a cube let go at the release height (centred or off-centre), or thrown at a wall from
     inside the cup, stays inside."""
     env = make_env("block_cup")
-    cup = np.array([0.6, 0.0, 0.075])
-    for start, vel in (((0.6, 0.0, 0.21), None), ((0.603, -0.003, 0.21), None),
-                       ((0.6, 0.0, 0.12), (0.5, 0.0, -0.5)), ((0.6, 0.0, 0.12), (0.0, -0.6, 0.0))):
-        cube, cup_now = _settle(env, [start, cup], vel0=vel)
+    cup = [0.6, 0.0, 0.075]
+    starts = [(0.6, 0.0, 0.21), (0.603, -0.003, 0.21), (0.6, 0.0, 0.12), (0.6, 0.0, 0.12)]
+    vels = [(0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.5, 0.0, -0.5), (0.0, -0.6, 0.0)]
+    ends = _settle(env, [[start, cup] for start in starts], vel0=vels)
+    for start, vel, (cube, cup_now) in zip(starts, vels, ends, strict=True):
         assert abs(cube[2] - 0.026) < 0.004, (start, vel, cube)  # on the 1 mm bottom
         assert np.all(np.abs(cube[:2] - cup_now[:2]) < 0.029 - 0.025 + 0.002), (start, cube)
         assert abs(cup_now[2] - 0.075) < 0.002  # the cup still stands on the table
@@ -305,11 +309,11 @@ def test_a_dropped_cube_stays_in_the_cup():
 def test_a_lowered_cup_nests_in_the_other():
     """The green cup let go over the blue one settles on its bottom, 4 mm clear per side."""
     env = make_env("cup_cup")
-    for offset in ((0.0, 0.0), (0.003, 0.002)):
-        pos = _settle(env, [[0.6 + offset[0], offset[1], 0.235], [0.6, 0.0, 0.075]])
-        green, blue = pos
-        assert abs(green[2] - 0.076) < 0.003, pos  # resting on the blue cup's bottom
-        assert np.all(np.abs(green[:2] - blue[:2]) < 0.005), pos
+    offsets = ((0.0, 0.0), (0.003, 0.002))
+    ends = _settle(env, [[[0.6 + dx, dy, 0.235], [0.6, 0.0, 0.075]] for dx, dy in offsets])
+    for green, blue in ends:
+        assert abs(green[2] - 0.076) < 0.003, (green, blue)  # resting on the blue cup's bottom
+        assert np.all(np.abs(green[:2] - blue[:2]) < 0.005), (green, blue)
         assert abs(blue[2] - 0.075) < 0.002
 
 

@@ -109,6 +109,32 @@ def test_resumed_run_equals_the_uninterrupted_run(tmp_path):
     assert summary["command"] == "first" and summary["resumes"] == ["second"]
 
 
+def test_a_run_like_the_last_one_takes_its_compiled_programs(tmp_path):
+    """A run with the last run's config, env, controllers and devices (a resume, or the same
+    run again) takes its programs and gives the same results; any other run builds its own."""
+    from ddpgwb_jax import runner
+    from tests.toy_env import ToyConfig
+
+    cfg = dataclasses.replace(CFG, total_steps=800, test_episodes=50)
+    def go(name, cfg=cfg, env=None, controllers=CONTROLLERS):
+        return run(cfg, tmp_path / name, env=env or ToyEnv(), controllers=controllers,
+                   session=quiet())
+
+    first_summary = go("a")
+    first = runner._LAST["programs"]
+    again = go("b")
+    assert runner._LAST["programs"] is first
+    assert again["timings_s"]["compile_s"] < first_summary["timings_s"]["compile_s"]
+    drop = lambda s: [{k: v for k, v in x.items() if k != "wall_s"} for x in s["seeds"]]  # noqa: E731
+    assert drop(again) == drop(first_summary)
+    for other in ({"cfg": dataclasses.replace(cfg, seed=1)},
+                  {"env": ToyEnv(ToyConfig(episode_length=7))},
+                  {"controllers": [lambda obs: jnp.array([0.3])]}):
+        go("other", **other)
+        assert runner._LAST["programs"] is not first
+        first = runner._LAST["programs"]
+
+
 @pytest.mark.slow
 def test_a_time_limit_stops_checkpointed_and_each_session_has_its_own(tmp_path):
     from ddpgwb_jax import checkpoint

@@ -31,6 +31,12 @@ class ToyEnv:
         self.config = config or ToyConfig()
         self.obs_dim, self.act_dim = 1, 1
 
+    def __eq__(self, other):  # two toy envs of one config are one env (a run's programs)
+        return type(other) is type(self) and other.config == self.config
+
+    def __hash__(self):
+        return hash((type(self), self.config))
+
     def reset(self, key: jax.Array) -> ToyState:
         x = jax.random.uniform(key, (1,), minval=-0.5, maxval=0.5)
         false = jnp.zeros((), bool)
