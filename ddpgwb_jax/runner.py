@@ -108,7 +108,6 @@ class _Programs(NamedTuple):
 
     trainer: Trainer
     shard: NamedSharding
-    keys: jax.Array
     init_fn: Callable
     eval_key_fn: Callable
     abstract: Any  # the state's shapes
@@ -122,15 +121,18 @@ class _Programs(NamedTuple):
 
 
 # The programs of the last run in this process and what they were built from: a run with the
-# same config, env, controllers and devices (a stopped run resumed, or started again, from
-# Python or a notebook) takes them instead of tracing and compiling them again. Tracing alone
-# takes tens of seconds, and a trace made again may not match the persistent compile cache.
+# same config (but for its first seed, which only picks the seed keys the programs are given),
+# env, controllers and devices (a stopped run resumed or started again, the next seeds of a
+# cell, from Python or a notebook) takes them instead of tracing and compiling them again.
+# Tracing alone takes tens of seconds, and a trace made again may not match the persistent
+# compile cache.
 _LAST: dict = {}
 
 
 def _build_key(cfg: TrainConfig, env, controllers, devices):
-    key = (cfg, env, None if controllers is None else tuple(controllers), devices,
-           jax.process_count(), tasks.TASKS.get(cfg.task), registry.ALGORITHMS.get(cfg.algo))
+    key = (dataclasses.replace(cfg, seed=0), env,
+           None if controllers is None else tuple(controllers), devices, jax.process_count(),
+           tasks.TASKS.get(cfg.task), registry.ALGORITHMS.get(cfg.algo))
     try:
         hash(key)
     except TypeError:  # an env or controller that cannot be compared: build it anew
@@ -139,7 +141,10 @@ def _build_key(cfg: TrainConfig, env, controllers, devices):
 
 
 def _build(cfg: TrainConfig, env, controllers, devices) -> tuple["_Programs", bool]:
-    """(the run's programs, whether they were the last run's)."""
+    """(the run's programs, whether they were the last run's).
+
+    `make_train` never reads `cfg.seed`: the seed keys are the programs' input (`seed_keys`).
+    """
     key = _build_key(cfg, env, controllers, devices)
     if key is not None and _LAST.get("key") == key:
         progs = _LAST["programs"]
@@ -161,7 +166,7 @@ def _build(cfg: TrainConfig, env, controllers, devices) -> tuple["_Programs", bo
     vjit = lambda f, **kw: jax.jit(jax.vmap(f), out_shardings=shard, **kw)  # noqa: E731
     overlap = trainer.overlap
     progs = _Programs(
-        trainer, shard, keys, init_fn, eval_key_fn, abstract, learn_c, score_c,
+        trainer, shard, init_fn, eval_key_fn, abstract, learn_c, score_c,
         _saved_form(trainer, shard, abstract),
         None if overlap else vjit(trainer.record, donate_argnums=0),
         vjit(trainer.record_pending, donate_argnums=0) if overlap else None,
@@ -240,11 +245,12 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
         f"{distributed.card()} (minutes on a CPU the first time; cached after) ...")
     t0 = time.perf_counter()
     progs, reused = _build(cfg, env, controllers, session.devices)
+    keys = distributed.to_devices(seed_keys(cfg), progs.shard)
     custom = [name for name, part in (("env", env), ("controllers", controllers))
               if part is not None]
     to_saved, saved_abstract, from_saved = progs.saved_form
     state, book = _open(cfg, run_dir, resume, command, custom, main, saved_abstract,
-                        lambda: progs.init_fn(progs.keys))
+                        lambda: progs.init_fn(keys))
     if resume:  # image runs render their frames again here
         state = from_saved(distributed.to_devices(state, progs.shard))
     jax.block_until_ready(state)

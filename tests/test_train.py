@@ -110,29 +110,33 @@ def test_resumed_run_equals_the_uninterrupted_run(tmp_path):
 
 
 def test_a_run_like_the_last_one_takes_its_compiled_programs(tmp_path):
-    """A run with the last run's config, env, controllers and devices (a resume, or the same
-    run again) takes its programs and gives the same results; any other run builds its own."""
+    """A run with the last run's config (its first seed aside), env, controllers and devices
+    (a resume, the same run again, the next seeds of a cell) takes its programs and gives
+    what programs built for it would; any other run builds its own."""
     from ddpgwb_jax import runner
     from tests.toy_env import ToyConfig
 
     cfg = dataclasses.replace(CFG, total_steps=800, test_episodes=50)
-    def go(name, cfg=cfg, env=None, controllers=CONTROLLERS):
-        return run(cfg, tmp_path / name, env=env or ToyEnv(), controllers=controllers,
-                   session=quiet())
 
-    first_summary = go("a")
-    first = runner._LAST["programs"]
-    again = go("b")
-    assert runner._LAST["programs"] is first
-    assert again["timings_s"]["compile_s"] < first_summary["timings_s"]["compile_s"]
-    drop = lambda s: [{k: v for k, v in x.items() if k != "wall_s"} for x in s["seeds"]]  # noqa: E731
-    assert drop(again) == drop(first_summary)
-    for other in ({"cfg": dataclasses.replace(cfg, seed=1)},
+    def go(name, cfg=cfg, env=None, controllers=CONTROLLERS):
+        out = run(cfg, tmp_path / name, env=env or ToyEnv(), controllers=controllers,
+                  session=quiet())
+        return [{k: v for k, v in s.items() if k != "wall_s"} for s in out["seeds"]]
+
+    first = go("a")
+    built = runner._LAST["programs"]
+    assert go("b") == first and runner._LAST["programs"] is built
+    other_seed = go("c", cfg=dataclasses.replace(cfg, seed=1))
+    assert runner._LAST["programs"] is built and other_seed != first
+    runner._LAST.clear()  # the same seed with programs built for it
+    assert go("d", cfg=dataclasses.replace(cfg, seed=1)) == other_seed
+    built = runner._LAST["programs"]
+    for other in ({"cfg": dataclasses.replace(cfg, seeds=2)},
                   {"env": ToyEnv(ToyConfig(episode_length=7))},
                   {"controllers": [lambda obs: jnp.array([0.3])]}):
         go("other", **other)
-        assert runner._LAST["programs"] is not first
-        first = runner._LAST["programs"]
+        assert runner._LAST["programs"] is not built
+        built = runner._LAST["programs"]
 
 
 @pytest.mark.slow
