@@ -76,28 +76,27 @@ class _Evaluations:
     """
 
     def __init__(self, progs: "_Programs"):
-        self.trainer, self.learn_c, self.score_c = progs.trainer, progs.learn_c, progs.score_c
-        self.record, self.record_pending, self.oldest = (progs.record, progs.record_pending,
-                                                         progs.oldest)
-        self.eval_key = progs.eval_key_fn
+        self.p = progs
         self.pending = 0  # evaluations under way
 
     def period(self, state, write):
-        if self.trainer.overlap:
-            state, rec = self.learn_c(state)
-            if self.pending == self.trainer.eval_slots:  # the oldest finished with this period
+        p = self.p
+        if p.trainer.overlap:
+            state, rec = p.learn_c(state)
+            if self.pending == p.trainer.eval_slots:  # the oldest finished with this period
                 write(rec)
-            self.pending = min(self.pending + 1, self.trainer.eval_slots)
+            self.pending = min(self.pending + 1, p.trainer.eval_slots)
             return state
-        state, learn_metrics = self.learn_c(state)
-        sums = self.score_c(state.agent.actor_params, self.eval_key(state))
-        state, rec = self.record(state, learn_metrics, sums)
+        state, learn_metrics = p.learn_c(state)
+        sums = p.score_c(state.agent.actor_params, p.eval_key_fn(state))
+        state, rec = p.record(state, learn_metrics, sums)
         write(rec)
         return state
 
     def finish(self, state, write):
+        p = self.p
         for _ in range(self.pending):
-            state, rec = self.record_pending(state, self.score_c(*self.oldest(state)))
+            state, rec = p.record_pending(state, p.score_c(*p.oldest(state)))
             write(rec)
         self.pending = 0
         return state
@@ -140,10 +139,12 @@ def _build_key(cfg: TrainConfig, env, controllers, devices):
     return key
 
 
-def _build(cfg: TrainConfig, env, controllers, devices) -> tuple["_Programs", bool]:
+def _build(cfg: TrainConfig, env, controllers, devices,
+           keys: jax.Array) -> tuple["_Programs", bool]:
     """(the run's programs, whether they were the last run's).
 
-    `make_train` never reads `cfg.seed`: the seed keys are the programs' input (`seed_keys`).
+    `make_train` never reads `cfg.seed`: the seed keys are the programs' input (`seed_keys`);
+    `keys` (sharded by `seed_sharding(cfg, devices)`) give only the state's shapes here.
     """
     key = _build_key(cfg, env, controllers, devices)
     if key is not None and _LAST.get("key") == key:
@@ -153,7 +154,6 @@ def _build(cfg: TrainConfig, env, controllers, devices) -> tuple["_Programs", bo
     _LAST.clear()  # the last run's programs go before this run's are built
     trainer = make_train(cfg, env, controllers)
     shard = seed_sharding(cfg, devices)  # every array below has the seed axis first
-    keys = distributed.to_devices(seed_keys(cfg), shard)
     init_fn, eval_key_fn, abstract, lower = programs(trainer, shard, keys)
     # before compiling or writing anything
     distributed.check_fits(abstract, shard.mesh.devices.size)
@@ -244,8 +244,8 @@ def run(cfg: TrainConfig, run_dir: Path, resume: bool = False, command: str = ""
     say(f"building and compiling {cfg.task} {cfg.algo} x{cfg.seeds} seeds on "
         f"{distributed.card()} (minutes on a CPU the first time; cached after) ...")
     t0 = time.perf_counter()
-    progs, reused = _build(cfg, env, controllers, session.devices)
-    keys = distributed.to_devices(seed_keys(cfg), progs.shard)
+    keys = distributed.to_devices(seed_keys(cfg), seed_sharding(cfg, session.devices))
+    progs, reused = _build(cfg, env, controllers, session.devices, keys)
     custom = [name for name, part in (("env", env), ("controllers", controllers))
               if part is not None]
     to_saved, saved_abstract, from_saved = progs.saved_form
