@@ -1,11 +1,15 @@
-"""Seconds to compile the two programs of a training run: one period (learn) and a test (score).
+"""Seconds to compile the programs of a training run: a period (learn), a test (score), a start (init).
 
-  python benchmarks/compile_time.py [--task stacking] [--seeds 1] [--programs learn,score]
+  python benchmarks/compile_time.py [--task stacking] [--seeds 1] [--programs learn,score,init]
+                                    [--side-by-side]
                                     [key=value ...]
 
-The programs are the runner's (`ddpgwb_jax.runner.programs`: a period and a batch of test
-episodes), lowered and compiled one after the other with the persistent compile cache off, so
+The programs are the runner's (`ddpgwb_jax.runner.programs`: a period, a batch of test
+episodes, and a new run's first state, which for DDPG w/BC + Demo collects its demos), lowered and compiled one after the other with the persistent compile cache off, so
 every figure is a cold compile.
+With `--side-by-side` the same programs are then lowered again and compiled all at once, one
+thread each (XLA compiles outside the GIL), and the row also holds that pass's wall-clock: whether
+this host gains from compiling them together (the runner compiles learn and score side by side).
 Extra `key=value` arguments are training overrides. Appends a row to
 results/benchmarks/compile_time.json (the git revision, or `$DDPGWB_REVISION` where the tree has
 no git).
@@ -18,6 +22,7 @@ import os
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -40,12 +45,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="stacking")
     parser.add_argument("--seeds", type=int, default=1)
-    parser.add_argument("--programs", default="learn,score", help="which of learn, score")
+    parser.add_argument("--programs", default="learn,score", help="which of learn, score, init")
+    parser.add_argument("--side-by-side", action="store_true",
+                        help="then compile the programs again, all at once, and time that too")
     parser.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "compile_time.json"))
     args, overrides = parser.parse_known_args()
     wanted = args.programs.split(",")
-    if any(p not in ("learn", "score") for p in wanted):
-        parser.error(f"--programs takes learn and/or score, got {args.programs!r}")
+    if any(p not in ("learn", "score", "init") for p in wanted):
+        parser.error(f"--programs takes some of learn, score, init, got {args.programs!r}")
     jax.config.update("jax_enable_compilation_cache", False)
     try:
         cfg = resolve([f"task={args.task}", f"seeds={args.seeds}", *overrides])
@@ -60,6 +67,12 @@ def main() -> None:
         t0 = time.perf_counter()
         lower[name]().compile()
         row[f"{name}_compile_s"] = round(time.perf_counter() - t0, 1)
+    if args.side_by_side:
+        lowered = [lower[name]() for name in wanted]  # tracing holds the GIL: done first
+        t0 = time.perf_counter()
+        with ThreadPoolExecutor(len(lowered)) as pool:
+            list(pool.map(lambda low: low.compile(), lowered))
+        row["side_by_side_s"] = round(time.perf_counter() - t0, 1)
     rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                          text=True).stdout.strip() or os.environ.get("DDPGWB_REVISION", "")
     row.update(card=card(), date=str(datetime.date.today()),
@@ -67,6 +80,9 @@ def main() -> None:
     print(f"{row['card']}\n| program | compile s |\n|---|---|")
     for name in wanted:
         print(f"| {name} | {row[name + '_compile_s']} |")
+    if args.side_by_side:
+        print(f"| all at once | {row['side_by_side_s']} (one after the other: "
+              f"{sum(row[n + '_compile_s'] for n in wanted):.1f}) |")
     out = Path(args.out)
     rows = json.loads(out.read_text()) if out.is_file() else []
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -34,8 +34,10 @@ def programs(trainer: Trainer, shard: NamedSharding, keys: jax.Array):
 
     Returns:
       (init_fn, eval_key_fn, abstract, lower): `abstract` is the shape of the training state
-      (sharded like the state), and `lower["learn"]()` / `lower["score"]()` lower a period's
-      program (its evaluation overlapped where `trainer.overlap`) and a batch of test episodes.
+      (sharded like the state), and `lower["learn"]()` / `lower["score"]()` /
+      `lower["init"]()` lower a period's program (its evaluation overlapped where
+      `trainer.overlap`), a batch of test episodes and a new run's first state (which for
+      DDPG w/BC + Demo collects its demos; the runner compiles it on its first call).
     """
     init_fn = jax.jit(jax.vmap(trainer.init), out_shardings=shard)
     learn_fn = jax.jit(jax.vmap(trainer.learn_overlapped if trainer.overlap else trainer.learn),
@@ -44,7 +46,7 @@ def programs(trainer: Trainer, shard: NamedSharding, keys: jax.Array):
     eval_key_fn = jax.jit(jax.vmap(trainer.eval_key), out_shardings=shard)
     abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=shard),
                             jax.eval_shape(init_fn, keys))
-    lower = {"learn": lambda: learn_fn.lower(abstract),
+    lower = {"learn": lambda: learn_fn.lower(abstract), "init": lambda: init_fn.lower(keys),
              "score": lambda: score_fn.lower(abstract.agent.actor_params,
                                              jax.eval_shape(eval_key_fn, abstract))}
     return init_fn, eval_key_fn, abstract, lower
