@@ -1,15 +1,16 @@
-"""Seconds to compile the programs of a training run: a period (learn), a test (score), a start (init).
+"""Seconds to compile the programs of a run: a period (learn), a test (score), a start (init).
 
   python benchmarks/compile_time.py [--task stacking] [--seeds 1] [--programs learn,score,init]
                                     [--side-by-side]
                                     [key=value ...]
 
 The programs are the runner's (`ddpgwb_jax.runner.programs`: a period, a batch of test
-episodes, and a new run's first state, which for DDPG w/BC + Demo collects its demos), lowered and compiled one after the other with the persistent compile cache off, so
-every figure is a cold compile.
-With `--side-by-side` the same programs are then lowered again and compiled all at once, one
-thread each (XLA compiles outside the GIL), and the row also holds that pass's wall-clock: whether
-this host gains from compiling them together (the runner compiles learn and score side by side).
+episodes, and a new run's first state, which for DDPG w/BC + Demo collects its demos), lowered
+and compiled one after the other with the persistent compile cache off, so every figure is a
+cold compile. With `--side-by-side` the same programs are then lowered again and compiled all
+at once, one thread each (XLA compiles outside the GIL), and the row also holds that pass's
+wall-clock: whether this host gains from compiling them together (the runner compiles learn and
+score side by side).
 Extra `key=value` arguments are training overrides. Appends a row to
 results/benchmarks/compile_time.json (the git revision, or `$DDPGWB_REVISION` where the tree has
 no git).
@@ -68,6 +69,7 @@ def main() -> None:
         lower[name]().compile()
         row[f"{name}_compile_s"] = round(time.perf_counter() - t0, 1)
     if args.side_by_side:
+        jax.clear_caches()  # else the compiles above are found in memory
         lowered = [lower[name]() for name in wanted]  # tracing holds the GIL: done first
         t0 = time.perf_counter()
         with ThreadPoolExecutor(len(lowered)) as pool:
