@@ -9,8 +9,8 @@ episodes, and a new run's first state, which for DDPG w/BC + Demo collects its d
 and compiled one after the other with the persistent compile cache off, so every figure is a
 cold compile. With `--side-by-side` the same programs are then lowered again and compiled all
 at once, one thread each (XLA compiles outside the GIL), and the row also holds that pass's
-wall-clock: whether this host gains from compiling them together (the runner compiles learn and
-score side by side).
+wall-clock: whether this host gains from compiling them together; with learn, score and init
+also the runner's order (learn and score at once, then init).
 Extra `key=value` arguments are training overrides. Appends a row to
 results/benchmarks/compile_time.json (the git revision, or `$DDPGWB_REVISION` where the tree has
 no git).
@@ -41,6 +41,16 @@ from ddpgwb_jax.training import make_train, seed_keys  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _together(lower: dict, names: list) -> float:
+    """Seconds to compile the programs `names` anew, all at once, one thread each."""
+    jax.clear_caches()  # else compiles made before are found in memory
+    lowered = [lower[name]() for name in names]  # tracing holds the GIL: done first
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(len(lowered)) as pool:
+        list(pool.map(lambda low: low.compile(), lowered))
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     """Parses the arguments, compiles the chosen programs, prints and appends their times."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -69,12 +79,11 @@ def main() -> None:
         lower[name]().compile()
         row[f"{name}_compile_s"] = round(time.perf_counter() - t0, 1)
     if args.side_by_side:
-        jax.clear_caches()  # else the compiles above are found in memory
-        lowered = [lower[name]() for name in wanted]  # tracing holds the GIL: done first
-        t0 = time.perf_counter()
-        with ThreadPoolExecutor(len(lowered)) as pool:
-            list(pool.map(lambda low: low.compile(), lowered))
-        row["side_by_side_s"] = round(time.perf_counter() - t0, 1)
+        passes = {"side_by_side_s": [wanted]}
+        if {"learn", "score", "init"} <= set(wanted):  # the runner's order: two, then init
+            passes["runner_order_s"] = [["learn", "score"], ["init"]]
+        for field, groups in passes.items():
+            row[field] = round(sum(_together(lower, group) for group in groups), 1)
     rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                          text=True).stdout.strip() or os.environ.get("DDPGWB_REVISION", "")
     row.update(card=card(), date=str(datetime.date.today()),
@@ -85,6 +94,8 @@ def main() -> None:
     if args.side_by_side:
         print(f"| all at once | {row['side_by_side_s']} (one after the other: "
               f"{sum(row[n + '_compile_s'] for n in wanted):.1f}) |")
+        if "runner_order_s" in row:
+            print(f"| learn and score at once, then init | {row['runner_order_s']} |")
     out = Path(args.out)
     rows = json.loads(out.read_text()) if out.is_file() else []
     out.parent.mkdir(parents=True, exist_ok=True)
