@@ -7,8 +7,9 @@
 The programs are the runner's (`ddpgwb_jax.runner.programs`: a period, a batch of test
 episodes, and a new run's first state, which for DDPG w/BC + Demo collects its demos), lowered
 and compiled one after the other with the persistent compile cache off, so every figure is a
-cold compile. With `--side-by-side` the same programs are then lowered again and compiled all
-at once, one thread each (XLA compiles outside the GIL), and the row also holds that pass's
+cold compile (its lowering included). With `--side-by-side` the same programs are then lowered
+again and compiled all at once, one thread each (XLA compiles outside the GIL), and the row also
+holds that pass's
 wall-clock: whether this host gains from compiling them together; with learn, score and init
 also the runner's order (learn and score at once, then init).
 Extra `key=value` arguments are training overrides. Appends a row to
@@ -42,12 +43,18 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _together(lower: dict, names: list) -> float:
-    """Seconds to compile the programs `names` anew, all at once, one thread each."""
+    """Seconds to lower and compile the programs `names` anew, side by side, as the runner does.
+
+    Each program's compile starts in its own thread once it is lowered (tracing holds the GIL),
+    so the next one is traced while the earlier ones compile; lowering is timed, as in the
+    one-after-the-other figures.
+    """
     jax.clear_caches()  # else compiles made before are found in memory
-    lowered = [lower[name]() for name in names]  # tracing holds the GIL: done first
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(len(lowered)) as pool:
-        list(pool.map(lambda low: low.compile(), lowered))
+    with ThreadPoolExecutor(len(names)) as pool:
+        futures = [pool.submit(lower[name]().compile) for name in names]
+        for future in futures:
+            future.result()
     return time.perf_counter() - t0
 
 
