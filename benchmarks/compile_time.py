@@ -9,9 +9,8 @@ episodes, and a new run's first state, which for DDPG w/BC + Demo collects its d
 and compiled one after the other with the persistent compile cache off, so every figure is a
 cold compile (its lowering included). With `--side-by-side` the same programs are then lowered
 again and compiled all at once, one thread each (XLA compiles outside the GIL), and the row also
-holds that pass's
-wall-clock: whether this host gains from compiling them together; with learn, score and init
-also the runner's order (learn and score at once, then init).
+holds that pass's wall-clock: whether this host gains from compiling them together; with learn,
+score and init also the runner's order (learn and score at once, then init).
 Extra `key=value` arguments are training overrides. Appends a row to
 results/benchmarks/compile_time.json (the git revision, or `$DDPGWB_REVISION` where the tree has
 no git).
